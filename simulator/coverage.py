@@ -186,7 +186,7 @@ TREE_CACHE_SIZE = 32
 """Path trees kept in memory (per process), least recently used dropped first."""
 PAIR_CHUNK = 1 << 20
 """(candidate, point) pairs refined together in adaptive cell averaging; bounds memory."""
-CellAverage = Literal["points", "adaptive"]
+CellAverage = Literal["points", "adaptive", "area"]
 
 _TREES: "OrderedDict[tuple, PathTree]" = OrderedDict()
 
@@ -565,11 +565,12 @@ class CoverageSolver:
             raise RaypathError(f"sub_samples must be an integer in [1, 16], got {sub_samples!r}")
         if int(tile_size) != tile_size or tile_size < 1:
             raise RaypathError(f"tile_size must be a positive integer, got {tile_size!r}")
-        if cell_average not in ("points", "adaptive"):
-            raise RaypathError(f"cell_average must be 'points' or 'adaptive', got {cell_average!r}")
-        if cell_average == "adaptive" and coherent:
-            raise RaypathError("adaptive cell averaging sums powers: use cell_average='points' "
-                               "for a coherent map")
+        if cell_average not in ("points", "adaptive", "area"):
+            raise RaypathError("cell_average must be 'points', 'adaptive' or 'area', "
+                               f"got {cell_average!r}")
+        if cell_average != "points" and coherent:
+            raise RaypathError(f"{cell_average} cell averaging sums powers: use "
+                               "cell_average='points' for a coherent map")
         if int(workers) != workers or workers < 1:
             raise RaypathError(f"workers must be a positive integer, got {workers!r}")
         if pruning not in ("auto", "visible"):
@@ -610,9 +611,10 @@ class CoverageSolver:
         f = float(frequency_hz) if np.ndim(frequency_hz) == 0 else np.nan
         if not np.isfinite(f) or f <= 0:
             raise RaypathError(f"frequency must be a positive number of hertz, got {frequency_hz!r}")
-        adaptive = self.cell_average == "adaptive"
+        adaptive = self.cell_average != "points"
         if adaptive and grid.cell_m is None:
-            raise RaypathError("adaptive cell averaging needs a plane grid (plane_grid)")
+            raise RaypathError(f"{self.cell_average} cell averaging needs a plane grid "
+                               "(plane_grid)")
         mask = (inside_closed_bodies(scene, grid.points) if self.mask_buildings
                 else np.zeros(grid.num_cells, dtype=bool))
         pruning = resolve_pruning(scene, self.pruning)
@@ -633,7 +635,9 @@ class CoverageSolver:
                            lit_region=self.paths.diffraction_lit_region,
                            diffraction_model=self.paths.diffraction_model)
             try:
-                if adaptive:
+                if self.cell_average == "area":
+                    self._area_layer(acc, t, grid, mask, warnings, stats)
+                elif adaptive:
                     self._adaptive_layer(acc, t, grid, mask, warnings, stats)
                 else:
                     self._points_layer(acc, t, grid, mask, warnings, stats)
@@ -671,6 +675,44 @@ class CoverageSolver:
             np.add.at(acc.counts[t], cells, 1)
             acc.strongest_update(t, cells, p, key, _SHARED["tree"])
         acc.counts[t] //= k2
+
+    # ------------------------------------------------------------ exact cell areas
+    def _area_layer(self, acc: "_Layers", t: int, grid: Grid, mask, warnings, stats) -> None:
+        """Exact area averaging (:mod:`simulator.coverage_area`); the candidates it cannot
+        take (diffractions, source images on the grid plane) through the adaptive method."""
+        from simulator import coverage_area
+
+        s = _SHARED
+        tree, tx = s["tree"], s["tx"]
+        t0 = time.perf_counter()
+        cells, key, left, los_left = coverage_area.lit_cells(tree, tx, s["los"], grid)
+        live = ~mask[cells.cell]
+        cells = coverage_area.LitCells(cells.candidate[live], cells.cell[live],
+                                       cells.fraction[live], cells.centroid[live],
+                                       cells.full[live])
+        key = key[live]
+        t1 = time.perf_counter()
+        value = coverage_area.cell_values(s["scene"], tree, tx, cells, key, grid,
+                                          s["frequency_hz"], s["surface_model"],
+                                          self.sub_samples, self.refine_db, stats, warnings)
+        stats["lit_regions_s"] = stats.get("lit_regions_s", 0.0) + t1 - t0
+        stats["area_field_s"] = stats.get("area_field_s", 0.0) + time.perf_counter() - t1
+        np.add.at(acc.power[t], cells.cell, value)
+        np.add.at(acc.counts[t], cells.cell, 1)
+        acc.strongest_update(t, cells.cell, value, key, tree)
+        if not left and not los_left:
+            return
+        groups = tuple((tree.groups[g][0][idx], tree.groups[g][1][idx],
+                        None if tree.groups[g][2] is None else tree.groups[g][2][idx])
+                       for g, idx in left)
+        rest = PathTree(tree.geometry, groups, tree.pruning, 0.0, tree.wedges)
+        stats["candidates_point_method"] = (stats.get("candidates_point_method", 0)
+                                            + sum(len(g[0]) for g in groups) + int(los_left))
+        s.update(tree=rest, los=los_left)
+        try:
+            self._adaptive_layer(acc, t, grid, mask, warnings, stats)
+        finally:
+            s.update(tree=tree, los=self.paths.los)
 
     # ------------------------------------------------------------ adaptive cells
     def _adaptive_layer(self, acc: "_Layers", t: int, grid: Grid, mask, warnings, stats) -> None:

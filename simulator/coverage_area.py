@@ -1,0 +1,177 @@
+"""Exact area-averaged coverage cells from lit regions (``cell_average="area"``).
+
+Every reflection/transmission candidate of the path tree gets its exact lit region on
+the grid plane (:func:`simulator.lit_regions.lit_polygons`: the unfolded beam through
+its faces minus the shadows of the unfolded occluders), rasterised to cells with lit
+area fractions (:func:`simulator.lit_regions.rasterise`). No receiver point is traced
+and no ray is cast; the field is evaluated only where the candidate is known to arrive:
+
+- a cell lit in full gets the mean of the path powers at its four corners (the
+  trapezoidal rule), or, when the corner powers spread over more than ``refine_db``
+  (cells next to the transmitter), the mean over ``k x k`` sub-cell centres;
+- a partly lit cell gets its lit fraction times the path power at the centroid of
+  its lit part.
+
+So a cell's value is the area average of the incoherent path power over the cell,
+which is what a cell-averaged radio map estimates, without sampling the visibility
+boundaries (a footprint narrower than a cell is not missed). Candidates with edge
+diffractions and candidates whose source image lies on the grid plane (their rays run
+inside it; e.g. vertical-wall reflections with the transmitter at the grid height) go
+through the adaptive point method (:meth:`CoverageSolver._adaptive_layer`), with the
+same tree and the same accumulators.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from simulator.candidates import plane_crossing
+from simulator.lit_regions import LitCells, Pieces, lit_polygons, rasterise
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+POINTS_PER_CHUNK = 1 << 17
+"""(candidate, point) path evaluations per physical-stage call (bounds memory)."""
+
+_PIECES: dict[int, tuple[object, Pieces]] = {}
+
+
+def scene_pieces(geometry) -> Pieces:
+    """Convex pieces of a :class:`FaceGeometry` (kept while the geometry lives)."""
+    hit = _PIECES.get(id(geometry))
+    if hit is not None and hit[0] is geometry:
+        return hit[1]
+    pieces = Pieces.from_geometry(geometry)
+    _PIECES.clear()
+    _PIECES[id(geometry)] = (geometry, pieces)
+    return pieces
+
+
+def lit_cells(tree, tx: FloatArray, los: bool, grid) -> tuple[LitCells, IntArray, list, bool]:
+    """Lit cells of every candidate of ``tree`` that the lit-region method handles.
+
+    Returns the cells (``candidate`` holds candidate keys, -1 for the line of sight),
+    then the keys per group left to the point method (list of (group, local indices)),
+    and whether the line of sight is left to it."""
+    geometry = tree.geometry
+    pieces = scene_pieces(geometry)
+    h = float(grid.cell_m)
+    ny, nx = grid.shape
+    x0, y0 = grid.x[0] - h / 2, grid.y[0] - h / 2
+    rect = (x0, y0, x0 + nx * h, y0 + ny * h)
+    z = float(grid.height_m)
+    found: list[LitCells] = []
+    keys: list[IntArray] = []
+    left: list[tuple[int, IntArray]] = []
+    los_left = False
+    if los:
+        polys, degenerate = lit_polygons(pieces, geometry.normal, geometry.offset, tx,
+                                         np.zeros((1, 0), np.int64), np.zeros((1, 0), np.uint8),
+                                         None, z, rect, geometry.scale)
+        los_left = bool(degenerate[0])
+        if not los_left:
+            cells = rasterise(polys, x0, y0, h, grid.shape)
+            found.append(cells)
+            keys.append(np.full(len(cells.cell), -1, np.int64))
+    offsets = tree.offsets
+    for g, (faces, types, images) in enumerate(tree.groups):
+        if images is None:                      # edge diffractions: point method
+            left.append((g, np.arange(len(faces))))
+            continue
+        polys, degenerate = lit_polygons(pieces, geometry.normal, geometry.offset, tx, faces,
+                                         types, images, z, rect, geometry.scale)
+        if degenerate.any():
+            left.append((g, np.flatnonzero(degenerate)))
+        cells = rasterise(polys, x0, y0, h, grid.shape)
+        found.append(cells)
+        keys.append(offsets[g] + cells.candidate)
+    if not found:
+        z0 = np.zeros(0, np.int64)
+        return LitCells(z0, z0, np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool)), z0, left, \
+            los_left
+    cat = LitCells(*(np.concatenate([getattr(c, a) for c in found])
+                     for a in ("candidate", "cell", "fraction", "centroid", "full")))
+    return cat, np.concatenate(keys), left, los_left
+
+
+def path_powers(scene, tree, tx: FloatArray, key: IntArray, points: FloatArray,
+                frequency_hz: float, surface_model: str, stats: dict, warnings: set
+                ) -> FloatArray:
+    """``|a|^2`` (N,) of the path of candidate ``key[i]`` (-1: LOS) to ``points[i]`` (N, 3),
+    for pairs known to be valid (interaction points by back-tracking from the images,
+    without validation or occlusion tests)."""
+    from simulator.coverage import _field, _geometry
+
+    out = np.zeros(len(key))
+    offsets = tree.offsets
+    for c0 in range(0, len(key), POINTS_PER_CHUNK):
+        c1 = min(len(key), c0 + POINTS_PER_CHUNK)
+        k, pts = key[c0:c1], points[c0:c1]
+        group = np.searchsorted(offsets, k, side="right") - 1
+        parts, order = [], []
+        for g in np.unique(group):
+            sel = np.flatnonzero(group == g)
+            order.append(sel)
+            if g < 0:
+                parts.append((sel, np.zeros((len(sel), 0), np.int64),
+                              np.zeros((len(sel), 0), np.uint8), np.zeros((len(sel), 0, 3)),
+                              np.full(len(sel), -1, np.int64)))
+                continue
+            faces, types, images = tree.groups[g]
+            local = k[sel] - offsets[g]
+            j = faces.shape[1]
+            verts = np.empty((len(sel), j, 3))
+            p = pts[sel]
+            for i in range(j - 1, -1, -1):
+                p, _ = plane_crossing(tree.geometry, faces[local, i], p, images[local, i + 1])
+                verts[:, i] = p
+            parts.append((sel, faces[local], types[local], verts, k[sel]))
+        geom, _ = _geometry(tx, pts, parts, stats)
+        a, warn = _field(scene, geom, tx, frequency_hz, surface_model)
+        warnings.update(warn)
+        out[c0 + np.concatenate(order)] = np.abs(a) ** 2
+    return out
+
+
+def cell_values(scene, tree, tx: FloatArray, cells: LitCells, key: IntArray, grid,
+                frequency_hz: float, surface_model: str, k: int, refine_db: float,
+                stats: dict, warnings: set) -> FloatArray:
+    """Area-averaged power per (candidate, cell) of ``cells`` (see module)."""
+    h = float(grid.cell_m)
+    ny, nx = grid.shape
+    x0, y0 = grid.x[0] - h / 2, grid.y[0] - h / 2
+    z = float(grid.height_m)
+    value = np.zeros(len(key))
+    full = np.flatnonzero(cells.full)
+    part = np.flatnonzero(~cells.full)
+    if len(part):
+        pts = np.concatenate([cells.centroid[part], np.full((len(part), 1), z)], axis=1)
+        value[part] = cells.fraction[part] * path_powers(scene, tree, tx, key[part], pts,
+                                                         frequency_hz, surface_model, stats,
+                                                         warnings)
+    stats["cells_x_candidates_partial"] = stats.get("cells_x_candidates_partial", 0) + len(part)
+    stats["cells_x_candidates_full"] = stats.get("cells_x_candidates_full", 0) + len(full)
+    if not len(full):
+        return value
+    iy, ix = np.divmod(cells.cell[full], nx)
+    corner = np.stack([(iy + a) * (nx + 1) + ix + b for a in (0, 1) for b in (0, 1)], axis=1)
+    pair = (key[full, None] + 1) * ((ny + 1) * (nx + 1)) + corner          # (n, 4)
+    uniq, inv = np.unique(pair, return_inverse=True)
+    u_key = uniq // ((ny + 1) * (nx + 1)) - 1
+    cy, cx = np.divmod(uniq % ((ny + 1) * (nx + 1)), nx + 1)
+    pts = np.stack([x0 + cx * h, y0 + cy * h, np.full(len(uniq), z)], axis=1)
+    p = path_powers(scene, tree, tx, u_key, pts, frequency_hz, surface_model, stats, warnings)
+    p4 = p[inv.reshape(-1, 4)]
+    value[full] = p4.mean(axis=1)
+    steep = p4.max(axis=1) > p4.min(axis=1) * 10.0 ** (refine_db / 10.0)
+    stats["cells_x_candidates_steep"] = (stats.get("cells_x_candidates_steep", 0)
+                                         + int(steep.sum()))
+    if k > 1 and steep.any():
+        rows = full[steep]
+        sub = grid.cell_sub_points(cells.cell[rows], k)
+        ps = path_powers(scene, tree, tx, np.repeat(key[rows], k * k), sub, frequency_hz,
+                         surface_model, stats, warnings)
+        value[rows] = ps.reshape(-1, k * k).mean(axis=1)
+    return value
