@@ -300,8 +300,13 @@ def _raster(xy, ring_start, ring_sign, cand_ring, cand_box, x0, y0, h, out_start
                         area += ring_sign[r] * ar
                         sx += ring_sign[r] * mx
                         sy += ring_sign[r] * my
-                    if area > 1e-12 * cell_area:
-                        out_frac[k] = min(area / cell_area, 1.0)
+                    if area >= (1.0 - 1e-12) * cell_area:     # touched, but all lit
+                        out_frac[k] = 1.0
+                        out_cx[k] = bx0 + 0.5 * h
+                        out_cy[k] = by0 + 0.5 * h
+                        out_full[k] = True
+                    elif area > 1e-12 * cell_area:
+                        out_frac[k] = area / cell_area
                         out_cx[k] = sx / area
                         out_cy[k] = sy / area
                         out_full[k] = False
