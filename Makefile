@@ -24,7 +24,7 @@ $(BIN)/.installed: pyproject.toml
 demo: $(BIN)/.installed
 	$(BIN)/raypath info street_canyon
 	$(BIN)/raypath coverage street_canyon --tx=-60,0,8 --frequency 3.5e9 --height 1.5 \
-	  --cell 2 --max-reflections 3 --out demo-out
+	  --cell 2 --max-reflections 3 --cell-average area --sub-samples 4 --out demo-out
 	@echo "coverage map: demo-out/coverage.png"
 
 test: $(BIN)/.installed

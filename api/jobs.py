@@ -51,6 +51,10 @@ class CoverageRequest(BaseModel):
     diffraction_model: Literal["luebbers", "pec", "sionna"] = Field(
         "luebbers", description="Lossy-wedge diffraction coefficient.")
     sub_samples: int = Field(1, ge=1, le=8, description="k x k points averaged per cell.")
+    cell_average: Literal["points", "adaptive", "area"] = Field("points", description=(
+        "points: k x k points per cell; adaptive: cell corners, refined with k x k points at "
+        "shadow and footprint boundaries; area: exact area average from each path's lit "
+        "region on the grid plane (k x k points only next to the transmitter)."))
     tx_power_dbm: float = Field(0.0, ge=-100, le=100, description="Transmit power [dBm].")
 
     @model_validator(mode="after")
@@ -79,7 +83,8 @@ def check_coverage(req: CoverageRequest, settings, bounds_m: list[list[float]], 
     if not (box[2] > box[0] and box[3] > box[1]):
         raise ApiError(422, "bounds_m: need xmin < xmax and ymin < ymax")
     cells = (-(-(box[2] - box[0]) // req.cell_m)) * (-(-(box[3] - box[1]) // req.cell_m))
-    cells *= req.sub_samples ** 2
+    if req.cell_average == "points":
+        cells *= req.sub_samples ** 2
     if cells > settings.max_cells:
         raise ApiError(422, f"cell_m: the grid has {int(cells):,} points (cells x sub_samples^2), "
                             f"over the limit of {settings.max_cells:,} (RAYPATH_MAX_CELLS)")
@@ -120,6 +125,7 @@ def run_coverage(request: dict[str, Any], out_dir: Path, progress) -> dict[str, 
                                 max_num_transmissions=request["max_transmissions"],
                                 max_depth=request["max_depth"],
                                 sub_samples=request["sub_samples"],
+                                cell_average=request.get("cell_average", "points"),
                                 tx_power_dbm=request["tx_power_dbm"],
                                 max_num_diffractions=request.get("max_diffractions", 0),
                                 diffraction_lit_region=request.get("diffraction_lit_region",

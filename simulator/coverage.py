@@ -15,7 +15,8 @@ noise. Per cell:
   ``"LOS"``, ``"R"``, ``"RT"``, ...);
 - with ``sub_samples = k``, each cell is the linear average over a ``k x k`` set
   of points at the centres of its sub-cells (a cell-averaged map, comparable with
-  Sionna RT's radio maps, which deposit power into cells);
+  Sionna RT's radio maps, which deposit power into cells); ``cell_average="area"``
+  gives the exact area average instead, from each path's lit region on the plane;
 - cells inside closed bodies (buildings) are masked: reported in ``mask``, not as
   deep fades.
 
@@ -516,9 +517,18 @@ class CoverageSolver:
         scene's graph is in the on-disk cache. All give the same paths.
     sub_samples : int
         k: each cell is averaged over k x k points (1: the cell centre).
-    cell_average : {"points", "adaptive"}
+    cell_average : {"points", "adaptive", "area"}
         ``"points"``: every cell averages its k x k sub-sample points (all candidates at
-        every point). ``"adaptive"`` (plane grids, incoherent sums): every candidate is
+        every point). ``"area"`` (plane grids, incoherent sums; :mod:`simulator.coverage_area`):
+        the exact area average of the path power over each cell: every reflection /
+        transmission candidate's lit region on the grid plane is computed as polygons
+        (its unfolded beam through its faces minus the shadows of the unfolded
+        occluders, :mod:`simulator.lit_regions`); a cell lit in full gets the mean of
+        the corner powers (k x k sub-cell centres where they spread over
+        ``refine_db``), a partly lit cell its lit fraction times the power at the lit
+        part's centroid. No receiver ray is cast and no footprint is missed; candidates
+        with diffractions, and those whose source image lies on the grid plane, go
+        through the adaptive method. ``"adaptive"`` (plane grids, incoherent sums): every candidate is
         solved at the cell *corners*; a cell where it reaches all four corners gets the
         mean of the four corner powers (trapezoidal rule), a cell where it reaches one to
         three corners (a shadow or footprint boundary crosses it), and its neighbours

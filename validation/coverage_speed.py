@@ -6,10 +6,12 @@ off on both sides), 90 x 60 cells of 2 m at 1.5 m (the setup of
 ``coverage_vs_sionna.py``). Both tools run in this one process, on this machine.
 
 Ladder (``--ladder``): Sionna at 1e4 ... 1e7 rays (and the reference, 10^MAX rays),
-raypath with uniform k x k sub-sampling (k = 1, 2, 4; its reference k = 8) and with
-adaptive cell averaging (k = 2, 4, 8). Every map's RMSE [dB] over the cells where
-both have signal is given against Sionna's reference map and against raypath's k = 8
-map. Timings:
+raypath with uniform k x k sub-sampling (k = 1, 2, 4; its reference k = 8), with
+adaptive cell averaging (k = 2, 4, 8) and with exact area averaging (``area``: lit
+regions; k = 1 and 4, the sub-sampling of the cells next to the transmitter; and the
+order knob, depth 2 against the depth-3 reference). Every map's RMSE [dB] over the
+cells where both have signal is given against Sionna's reference map and against
+raypath's k = 8 map. Timings:
 
 - *cold*: the first call in the process (Sionna: Dr.Jit traces its kernels, with
   compiled kernels possibly on disk in ``~/.drjit``; raypath: ray-caster BVH, face
@@ -138,42 +140,44 @@ def ladder(max_log_rays: int) -> dict:
     t0 = time.perf_counter()
     _, graph_loaded = cached_graph(scene)   # once per scene (seconds here), then on disk
     graph_s = time.perf_counter() - t0
-    _, cold, cmap = raypath_map(scene, grid, "adaptive", 4, keep_tree=False)
-    rows = [{"tool": "raypath", "setting": "adaptive k=4", "kind": "cold", "seconds": cold,
+    _, cold, cmap = raypath_map(scene, grid, "area", 4, keep_tree=False)
+    rows = [{"tool": "raypath", "setting": "area k=4", "kind": "cold", "seconds": cold,
              "pruning": cmap.metadata["pruning_used"]}]
     ref_r, ref_r_s, _ = raypath_map(scene, grid, "points", 8, keep_tree=True)
-    settings = [("points", 1), ("points", 2), ("points", 4), ("adaptive", 2), ("adaptive", 4),
-                ("adaptive", 8)]
+    settings = [("points", 1, DEPTH), ("points", 2, DEPTH), ("points", 4, DEPTH),
+                ("adaptive", 2, DEPTH), ("adaptive", 4, DEPTH), ("adaptive", 8, DEPTH),
+                ("area", 1, DEPTH), ("area", 4, DEPTH), ("area", 1, 2), ("area", 4, 2)]
     maps = {}
-    for mode, k in settings:
-        lin, warm_new, cmap = raypath_map(scene, grid, mode, k, keep_tree=False)
-        _, warm_same, _ = raypath_map(scene, grid, mode, k, keep_tree=True)
-        maps[(mode, k)] = lin
-        rows.append({"tool": "raypath", "setting": f"{mode} k={k}", "kind": "warm",
+    for mode, k, depth in settings:
+        lin, warm_new, cmap = raypath_map(scene, grid, mode, k, keep_tree=False, depth=depth)
+        _, warm_same, _ = raypath_map(scene, grid, mode, k, keep_tree=True, depth=depth)
+        name = f"{mode} k={k}" + (f", depth {depth}" if depth != DEPTH else "")
+        maps[name] = lin
+        rows.append({"tool": "raypath", "setting": name, "kind": "warm",
                      "seconds": warm_new, "seconds_tree_reused": warm_same,
                      "timings": cmap.metadata["timings"], "stats": cmap.metadata["stats"],
                      "candidates": cmap.metadata["candidates_per_transmitter"][0]})
     lin, w2, _ = raypath_map(scene, grid, "adaptive", 4, keep_tree=False, workers=2)
-    maps[("adaptive-2w", 4)] = lin
+    maps["adaptive k=4, 2 workers"] = lin
     rows.append({"tool": "raypath", "setting": "adaptive k=4, 2 workers", "kind": "warm",
                  "seconds": w2})
     rows.append({"tool": "raypath", "setting": "points k=8 (raypath reference)", "kind": "warm",
                  "seconds": ref_r_s})
-    samples = [10 ** e for e in range(4, max_log_rays + 1)]
+    samples = sorted({10 ** e for e in range(4, max_log_rays + 1)}
+                     | {int(m * 10 ** (max_log_rays - 1)) for m in (2, 3, 5)})
     s_maps, s_cold = sionna_ladder(samples)
     ref_s = s_maps[samples[-1]][0]
     rows.append({"tool": "sionna", "setting": "1e6 rays", "kind": "cold", "seconds": s_cold})
     for n in samples:
         gain, seconds = s_maps[n]
-        rows.append({"tool": "sionna", "setting": f"1e{int(np.log10(n))} rays", "kind": "warm",
+        rows.append({"tool": "sionna", "setting": f"{n:.0e} rays".replace("e+0", "e"),
+                     "kind": "warm",
                      "seconds": seconds, "rmse_vs_sionna_ref_db": rmse_db(gain, ref_s)[0],
                      "rmse_vs_raypath_ref_db": rmse_db(gain, ref_r)[0],
                      "cells": rmse_db(gain, ref_s)[1]})
     for row in rows:
         if row["tool"] == "raypath" and row["kind"] == "warm" and "reference" not in row["setting"]:
-            mode, k = row["setting"].split(" k=")
-            k = int(k.split(",")[0])
-            lin = maps[("adaptive-2w", 4)] if "workers" in row["setting"] else maps[(mode, k)]
+            lin = maps[row["setting"]]
             row["rmse_vs_sionna_ref_db"] = rmse_db(lin, ref_s)[0]
             row["rmse_vs_raypath_ref_db"] = rmse_db(lin, ref_r)[0]
             row["cells"] = rmse_db(lin, ref_s)[1]
@@ -189,7 +193,7 @@ def time_to_error(rows: list[dict]) -> dict:
     """Per reference and target error: the fastest warm setting of each tool under it."""
     out = {}
     for ref in ("rmse_vs_sionna_ref_db", "rmse_vs_raypath_ref_db"):
-        for target in (2.0, 1.0, 0.7, 0.5):
+        for target in (2.0, 1.0, 0.7, 0.5, 0.4, 0.3):
             best = {}
             for tool in ("raypath", "sionna"):
                 ok = [r for r in rows if r["tool"] == tool and r["kind"] == "warm"
@@ -211,11 +215,13 @@ def sionna_equal_error(rows: list[dict], ref: str) -> list[dict]:
 
     Sionna's error falls as a power of the ray count N (about N^-1/2) and its time grows
     linearly with N: log(err) and log(time) are fitted linearly in log(N) over the
-    ladder below the reference (rays >= 1e5), and N is solved for each raypath error.
+    ladder from 1e5 rays to a tenth of the reference (closer rungs share the reference's
+    own noise, ~N_ref^-1/2), and N is solved for each raypath error.
     """
+    n_ref = max(float(r["setting"].split()[0]) for r in rows if r["tool"] == "sionna")
     pts = [(float(r["setting"].split()[0]), r["seconds"], r[ref]) for r in rows
            if r["tool"] == "sionna" and r["kind"] == "warm" and r.get(ref, 0) > 0
-           and float(r["setting"].split()[0]) >= 1e5]
+           and 1e5 <= float(r["setting"].split()[0]) <= n_ref / 10]
     if len(pts) < 2:
         return []
     n, t, e = (np.log(np.array(x)) for x in zip(*pts))
@@ -266,9 +272,10 @@ def scaling(max_cells: float) -> list[dict]:
     runs = []
     for cells in (1e3, 1e4, 1e5, 1e6):
         if cells <= max_cells:
-            runs += [("points", 1, int(cells), DEPTH), ("adaptive", 4, int(cells), DEPTH)]
-    runs += [("points", 1, 5400, d) for d in (1, 2, 4)]
-    runs += [("adaptive", 4, 5400, d) for d in (1, 2, 4)]
+            runs += [("points", 1, int(cells), DEPTH), ("adaptive", 4, int(cells), DEPTH),
+                     ("area", 4, int(cells), DEPTH)]
+    runs += [(mode, k, 5400, d) for mode, k in (("points", 1), ("adaptive", 4), ("area", 4))
+             for d in (1, 2, 4)]
     out = []
     for mode, k, cells, depth in runs:
         res = subprocess.run([sys.executable, __file__, "--child", mode, str(k), str(cells),
@@ -332,7 +339,8 @@ def plot(result: dict) -> None:
                            (axes[1], "rmse_vs_raypath_ref_db", "vs raypath k = 8")):
         for label, sel, marker in (("Sionna", lambda r: r["tool"] == "sionna", "o-"),
                                    ("raypath points", lambda r: "points" in r["setting"], "s-"),
-                                   ("raypath adaptive", lambda r: "adaptive" in r["setting"], "^-")):
+                                   ("raypath adaptive", lambda r: "adaptive" in r["setting"], "^-"),
+                                   ("raypath area", lambda r: "area" in r["setting"], "D-")):
             pts = [(r["seconds"], r[key]) for r in rows if sel(r) and r[key] > 0]
             if pts:
                 ax.loglog(*zip(*pts), marker, label=label)

@@ -30,7 +30,10 @@ def coverage(
         cell_average: str = typer.Option(
             "points", "--cell-average",
             help="points: k x k points per cell | adaptive: cell corners, refined with k x k "
-                 "points only where a path's shadow or footprint boundary crosses the cell."),
+                 "points only where a path's shadow or footprint boundary crosses the cell | "
+                 "area: exact area average from each path's lit region on the grid plane "
+                 "(lit fractions, no receiver rays; k x k points only next to the "
+                 "transmitter)."),
         workers: int = typer.Option(1, "--workers", min=1, help="Processes for the tiles."),
         lit_region: bool = typer.Option(
             True, "--lit-region/--no-lit-region",
