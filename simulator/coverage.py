@@ -704,7 +704,8 @@ class CoverageSolver:
         t1 = time.perf_counter()
         value = coverage_area.cell_values(s["scene"], tree, tx, cells, key, grid,
                                           s["frequency_hz"], s["surface_model"],
-                                          self.sub_samples, self.refine_db, stats, warnings)
+                                          self.sub_samples, self.refine_db, stats, warnings,
+                                          self.workers)
         stats["lit_regions_s"] = stats.get("lit_regions_s", 0.0) + t1 - t0
         stats["area_field_s"] = stats.get("area_field_s", 0.0) + time.perf_counter() - t1
         np.add.at(acc.power[t], cells.cell, value)

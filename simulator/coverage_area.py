@@ -97,47 +97,78 @@ def lit_cells(tree, tx: FloatArray, los: bool, grid) -> tuple[LitCells, IntArray
 
 
 def path_powers(scene, tree, tx: FloatArray, key: IntArray, points: FloatArray,
-                frequency_hz: float, surface_model: str, stats: dict, warnings: set
-                ) -> FloatArray:
+                frequency_hz: float, surface_model: str, stats: dict, warnings: set,
+                workers: int = 1) -> FloatArray:
     """``|a|^2`` (N,) of the path of candidate ``key[i]`` (-1: LOS) to ``points[i]`` (N, 3),
     for pairs known to be valid (interaction points by back-tracking from the images,
-    without validation or occlusion tests)."""
+    without validation or occlusion tests), in chunks of :data:`POINTS_PER_CHUNK`, on
+    ``workers`` forked processes when there are several chunks."""
+    from simulator.coverage import _SHARED, _chunks, _merge_stats, _run_tasks
+
+    bounds = _chunks(len(key), POINTS_PER_CHUNK)
+    if workers > 1 and len(bounds) > 1:
+        _SHARED.update(area_args=(scene, tree, tx, key, points, frequency_hz, surface_model))
+        try:
+            results = _run_tasks(_powers_task, bounds, workers)
+        finally:
+            _SHARED.pop("area_args", None)
+        for _, warn, st in results:
+            warnings.update(warn)
+            _merge_stats(stats, st)
+        return np.concatenate([r[0] for r in results]) if results else np.zeros(0)
+    out = np.zeros(len(key))
+    for c0, c1 in bounds:
+        out[c0:c1] = _chunk_powers(scene, tree, tx, key[c0:c1], points[c0:c1], frequency_hz,
+                                   surface_model, stats, warnings)
+    return out
+
+
+def _powers_task(bounds: tuple[int, int]) -> tuple:
+    from simulator.coverage import _SHARED
+
+    scene, tree, tx, key, points, f, model = _SHARED["area_args"]
+    stats: dict = {}
+    warnings: set = set()
+    p = _chunk_powers(scene, tree, tx, key[bounds[0]:bounds[1]], points[bounds[0]:bounds[1]],
+                      f, model, stats, warnings)
+    return p, warnings, stats
+
+
+def _chunk_powers(scene, tree, tx, k, pts, frequency_hz, surface_model, stats, warnings):
+    """:func:`path_powers` of one chunk."""
     from simulator.coverage import _field, _geometry
 
-    out = np.zeros(len(key))
+    out = np.zeros(len(k))
     offsets = tree.offsets
-    for c0 in range(0, len(key), POINTS_PER_CHUNK):
-        c1 = min(len(key), c0 + POINTS_PER_CHUNK)
-        k, pts = key[c0:c1], points[c0:c1]
-        group = np.searchsorted(offsets, k, side="right") - 1
-        parts, order = [], []
-        for g in np.unique(group):
-            sel = np.flatnonzero(group == g)
-            order.append(sel)
-            if g < 0:
-                parts.append((sel, np.zeros((len(sel), 0), np.int64),
-                              np.zeros((len(sel), 0), np.uint8), np.zeros((len(sel), 0, 3)),
-                              np.full(len(sel), -1, np.int64)))
-                continue
-            faces, types, images = tree.groups[g]
-            local = k[sel] - offsets[g]
-            j = faces.shape[1]
-            verts = np.empty((len(sel), j, 3))
-            p = pts[sel]
-            for i in range(j - 1, -1, -1):
-                p, _ = plane_crossing(tree.geometry, faces[local, i], p, images[local, i + 1])
-                verts[:, i] = p
-            parts.append((sel, faces[local], types[local], verts, k[sel]))
-        geom, _ = _geometry(tx, pts, parts, stats)
-        a, warn = _field(scene, geom, tx, frequency_hz, surface_model)
-        warnings.update(warn)
-        out[c0 + np.concatenate(order)] = np.abs(a) ** 2
+    group = np.searchsorted(offsets, k, side="right") - 1
+    parts, order = [], []
+    for g in np.unique(group):
+        sel = np.flatnonzero(group == g)
+        order.append(sel)
+        if g < 0:
+            parts.append((sel, np.zeros((len(sel), 0), np.int64),
+                          np.zeros((len(sel), 0), np.uint8), np.zeros((len(sel), 0, 3)),
+                          np.full(len(sel), -1, np.int64)))
+            continue
+        faces, types, images = tree.groups[g]
+        local = k[sel] - offsets[g]
+        j = faces.shape[1]
+        verts = np.empty((len(sel), j, 3))
+        p = pts[sel]
+        for i in range(j - 1, -1, -1):
+            p, _ = plane_crossing(tree.geometry, faces[local, i], p, images[local, i + 1])
+            verts[:, i] = p
+        parts.append((sel, faces[local], types[local], verts, k[sel]))
+    geom, _ = _geometry(tx, pts, parts, stats)
+    a, warn = _field(scene, geom, tx, frequency_hz, surface_model)
+    warnings.update(warn)
+    out[np.concatenate(order)] = np.abs(a) ** 2
     return out
 
 
 def cell_values(scene, tree, tx: FloatArray, cells: LitCells, key: IntArray, grid,
                 frequency_hz: float, surface_model: str, k: int, refine_db: float,
-                stats: dict, warnings: set) -> FloatArray:
+                stats: dict, warnings: set, workers: int = 1) -> FloatArray:
     """Area-averaged power per (candidate, cell) of ``cells`` (see module)."""
     h = float(grid.cell_m)
     ny, nx = grid.shape
@@ -150,7 +181,7 @@ def cell_values(scene, tree, tx: FloatArray, cells: LitCells, key: IntArray, gri
         pts = np.concatenate([cells.centroid[part], np.full((len(part), 1), z)], axis=1)
         value[part] = cells.fraction[part] * path_powers(scene, tree, tx, key[part], pts,
                                                          frequency_hz, surface_model, stats,
-                                                         warnings)
+                                                         warnings, workers)
     stats["cells_x_candidates_partial"] = stats.get("cells_x_candidates_partial", 0) + len(part)
     stats["cells_x_candidates_full"] = stats.get("cells_x_candidates_full", 0) + len(full)
     if not len(full):
@@ -162,7 +193,8 @@ def cell_values(scene, tree, tx: FloatArray, cells: LitCells, key: IntArray, gri
     u_key = uniq // ((ny + 1) * (nx + 1)) - 1
     cy, cx = np.divmod(uniq % ((ny + 1) * (nx + 1)), nx + 1)
     pts = np.stack([x0 + cx * h, y0 + cy * h, np.full(len(uniq), z)], axis=1)
-    p = path_powers(scene, tree, tx, u_key, pts, frequency_hz, surface_model, stats, warnings)
+    p = path_powers(scene, tree, tx, u_key, pts, frequency_hz, surface_model, stats, warnings,
+                    workers)
     p4 = p[inv.reshape(-1, 4)]
     value[full] = p4.mean(axis=1)
     steep = p4.max(axis=1) > p4.min(axis=1) * 10.0 ** (refine_db / 10.0)
@@ -172,6 +204,6 @@ def cell_values(scene, tree, tx: FloatArray, cells: LitCells, key: IntArray, gri
         rows = full[steep]
         sub = grid.cell_sub_points(cells.cell[rows], k)
         ps = path_powers(scene, tree, tx, np.repeat(key[rows], k * k), sub, frequency_hz,
-                         surface_model, stats, warnings)
+                         surface_model, stats, warnings, workers)
         value[rows] = ps.reshape(-1, k * k).mean(axis=1)
     return value

@@ -164,3 +164,17 @@ def test_area_mode_errors():
     scene = _quad_scene([[10, -3, 0], [10, 3, 0], [10, 3, 4], [10, -3, 4]])
     with pytest.raises(RaypathError, match="plane grid"):
         CoverageSolver(cell_average="area")(scene, [[0, 0, 6.0]], F, point_grid([[1, 1, 1.5]]))
+
+
+def test_workers_and_chunks_give_the_same_map(monkeypatch):
+    scene = street_scene()
+    grid = plane_grid([-30.5, -30.5, 29.5, 29.5], 1.5, 2.0)
+    tx = [[-20.0, -1.0, 6.0]]
+    one = CoverageSolver(max_num_reflections=2, cell_average="area", sub_samples=4)(
+        scene, tx, F, grid)
+    monkeypatch.setattr(coverage_area, "POINTS_PER_CHUNK", 500)
+    two = CoverageSolver(max_num_reflections=2, cell_average="area", sub_samples=4,
+                         workers=2)(scene, tx, F, grid)
+    np.testing.assert_allclose(two.path_gain_db, one.path_gain_db, rtol=1e-12)
+    np.testing.assert_array_equal(two.num_paths, one.num_paths)
+    np.testing.assert_array_equal(two.strongest, one.strongest)
