@@ -178,6 +178,245 @@ def _clip_project(verts, count, job_piece, job_set, set_a, set_b, set_planes, se
 
 
 @_jit
+def _beam_boxes(planes, nplanes, set_a, set_b, slack, pad, limit, out_box, out_state):
+    """Real-frame boxes of the occluder clipping regions (see :func:`_occluder_jobs`).
+
+    Set ``s`` keeps the part of space with ``p . x > d`` for its planes (0-3: the cone
+    sides, each with a zero x or y component; 4: the apex side of the receiver plane;
+    5..: ordering planes). With every ``d`` lowered by ``slack`` the cone and the base
+    plane bound the solid ``P`` whose cross-section at height ``z`` is the box
+    ``[Lx(z), Ux(z)] x [Ly(z), Uy(z)]``, linear in ``z`` from the base ``z_b`` to the
+    height ``z_f`` where one width closes: ``P`` is the hull of its 8 corners at
+    ``z_b`` and (a little beyond) ``z_f``. Each ordering half-space ``H`` cuts it into
+    ``P & H``, whose vertices are the corners in ``H`` and the crossings of ``dH`` by
+    the segments between corners (all 28 pairs, a superset of the edges). The box of
+    set ``s`` is the intersection over ``H`` of the real-frame boxes of those points
+    (``x_real = A^T (x - b)``), padded by ``pad``: ``out_box[s]`` = (lo xyz, hi xyz).
+    ``out_state[s]``: 1 box valid, 2 nothing can survive (an empty ``P & H``), 0 no
+    box (a plane layout other than the above, an ill-conditioned closing, or a solid
+    larger than ``limit``: every piece is kept)."""
+    corners = np.empty((8, 3))
+    pts = np.empty((8 + 28, 3))
+    val = np.empty(8)
+    lo_a = np.empty(2)
+    lo_g = np.empty(2)
+    hi_a = np.empty(2)
+    hi_g = np.empty(2)
+    n_lo = np.empty(2, dtype=np.int64)
+    n_hi = np.empty(2, dtype=np.int64)
+    box_lo = np.empty(3)
+    box_hi = np.empty(3)
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for s in range(planes.shape[0]):
+        out_state[s] = 0
+        sigma = planes[s, 4, 2]
+        if (planes[s, 4, 0] != 0.0 or planes[s, 4, 1] != 0.0 or
+                (sigma != 1.0 and sigma != -1.0)):
+            continue
+        z_b = sigma * (planes[s, 4, 3] - slack)
+        # lines x = alpha + gamma z (x-planes) and y = alpha + gamma z (y-planes)
+        n_lo[:] = 0
+        n_hi[:] = 0
+        good = True
+        for e in range(4):
+            px = planes[s, e, 0]
+            py = planes[s, e, 1]
+            pz = planes[s, e, 2]
+            d = planes[s, e, 3] - slack
+            if py == 0.0 and px != 0.0:
+                ax = 0
+                pa = px
+            elif px == 0.0 and py != 0.0:
+                ax = 1
+                pa = py
+            else:
+                good = False
+                break
+            if pa > 0.0:
+                lo_a[ax] = d / pa
+                lo_g[ax] = -pz / pa
+                n_lo[ax] += 1
+            else:
+                hi_a[ax] = d / pa
+                hi_g[ax] = -pz / pa
+                n_hi[ax] += 1
+        if not good or n_lo[0] != 1 or n_hi[0] != 1 or n_lo[1] != 1 or n_hi[1] != 1:
+            continue
+        # distance from the base, towards the apex (direction sigma), where a width closes
+        reach = np.inf
+        for ax in range(2):
+            w_b = (hi_a[ax] + hi_g[ax] * z_b) - (lo_a[ax] + lo_g[ax] * z_b)
+            beta = hi_g[ax] - lo_g[ax]
+            if not (w_b > 0.0) or not (beta * sigma < 0.0) or \
+                    abs(beta) <= 1e-6 * (abs(hi_g[ax]) + abs(lo_g[ax])):
+                good = False
+                break
+            # w_b and beta as computed, widened by bounds on their rounding errors
+            w_err = 1e-14 * (abs(hi_a[ax]) + abs(lo_a[ax])
+                             + (abs(hi_g[ax]) + abs(lo_g[ax])) * abs(z_b))
+            reach = min(reach, (w_b + w_err) / (abs(beta) * (1.0 - 1e-9)))
+        if not good:
+            continue
+        reach = reach + slack
+        z_f = z_b + sigma * reach
+        for c in range(8):
+            z = z_b if c < 4 else z_f
+            k = c % 4
+            corners[c, 0] = (hi_a[0] + hi_g[0] * z) if (k == 1 or k == 2) else \
+                (lo_a[0] + lo_g[0] * z)
+            corners[c, 1] = (hi_a[1] + hi_g[1] * z) if k >= 2 else (lo_a[1] + lo_g[1] * z)
+            corners[c, 2] = z
+        big = reach > limit
+        for c in range(8):
+            for i in range(3):
+                if not (abs(corners[c, i]) <= limit):
+                    big = True
+        if big:
+            continue
+        box_lo[:] = -np.inf
+        box_hi[:] = np.inf
+        n_ord = nplanes[s] - 5
+        empty = False
+        for h in range(max(n_ord, 1)):
+            m = 0
+            if n_ord == 0:
+                for c in range(8):
+                    for i in range(3):
+                        pts[m, i] = corners[c, i]
+                    m += 1
+            else:
+                px = planes[s, 5 + h, 0]
+                py = planes[s, 5 + h, 1]
+                pz = planes[s, 5 + h, 2]
+                d = planes[s, 5 + h, 3] - slack
+                for c in range(8):
+                    val[c] = px * corners[c, 0] + py * corners[c, 1] + pz * corners[c, 2] - d
+                    if val[c] > 0.0:
+                        for i in range(3):
+                            pts[m, i] = corners[c, i]
+                        m += 1
+                for c in range(8):
+                    for c2 in range(c + 1, 8):
+                        if (val[c] > 0.0) != (val[c2] > 0.0):
+                            t = val[c] / (val[c] - val[c2])
+                            for i in range(3):
+                                pts[m, i] = corners[c, i] + t * (corners[c2, i] - corners[c, i])
+                            m += 1
+            if m == 0:
+                empty = True
+                break
+            lo[:] = np.inf
+            hi[:] = -np.inf
+            for v in range(m):
+                for r in range(3):
+                    # x_real = A^T (x - b)
+                    x = (set_a[s, 0, r] * (pts[v, 0] - set_b[s, 0])
+                         + set_a[s, 1, r] * (pts[v, 1] - set_b[s, 1])
+                         + set_a[s, 2, r] * (pts[v, 2] - set_b[s, 2]))
+                    lo[r] = min(lo[r], x)
+                    hi[r] = max(hi[r], x)
+            for r in range(3):
+                box_lo[r] = max(box_lo[r], lo[r])
+                box_hi[r] = min(box_hi[r], hi[r])
+        if empty:
+            out_state[s] = 2
+            continue
+        for r in range(3):
+            out_box[s, r] = box_lo[r] - pad
+            out_box[s, 3 + r] = box_hi[r] + pad
+        out_state[s] = 1
+
+
+@_jit
+def _bucket_fill(piece_box, origin, inv_cell, dims, cell_start, fill, items):
+    """Uniform bucket grid over piece boxes (Q, 6): with ``fill`` false, the number of
+    pieces of each cell into ``cell_start[1:]``; with ``fill`` true (``cell_start`` the
+    prefix sums), the pieces of cell ``c`` into ``items[cell_start[c]:cell_start[c+1]]``
+    (ascending)."""
+    n_c = dims[0] * dims[1] * dims[2]
+    at = np.zeros(n_c, dtype=np.int64)
+    lo = np.empty(3, dtype=np.int64)
+    hi = np.empty(3, dtype=np.int64)
+    for q in range(piece_box.shape[0]):
+        for r in range(3):
+            lo[r] = _cell_index(piece_box[q, r], origin[r], inv_cell[r], dims[r])
+            hi[r] = _cell_index(piece_box[q, 3 + r], origin[r], inv_cell[r], dims[r])
+        for i in range(lo[0], hi[0] + 1):
+            for j in range(lo[1], hi[1] + 1):
+                for k in range(lo[2], hi[2] + 1):
+                    c = (i * dims[1] + j) * dims[2] + k
+                    if fill:
+                        items[cell_start[c] + at[c]] = q
+                        at[c] += 1
+                    else:
+                        cell_start[c + 1] += 1
+
+
+@_jit
+def _cell_index(x, origin, inv_cell, n):
+    """Bucket of coordinate ``x`` along one axis, clamped to ``[0, n)`` (monotone)."""
+    t = (x - origin) * inv_cell
+    if not (t >= 0.0):
+        return 0
+    if t >= n - 1:
+        return n - 1
+    return int(t)
+
+
+@_jit
+def _select_pieces(set_box, set_state, own_lo, own_hi, piece_box, piece_face, origin,
+                   inv_cell, dims, cell_start, items, stamp, fill, start, out):
+    """Pieces to clip per set: those whose box overlaps the set's box (state 1; all
+    pieces for state 0, none for state 2), less the pieces of faces ``own_lo[s]`` and
+    ``own_hi[s]``. With ``fill`` false, their number into ``out[s]``; with ``fill``
+    true, the pieces (ascending) into ``out[start[s]:start[s + 1]]``. ``stamp`` (Q,)
+    int64, negative on entry, marks the pieces already seen by set ``s`` (a piece
+    lies in several buckets)."""
+    lo = np.empty(3, dtype=np.int64)
+    hi = np.empty(3, dtype=np.int64)
+    n_q = piece_box.shape[0]
+    for s in range(set_box.shape[0]):
+        m = 0
+        at = start[s] if fill else 0
+        if set_state[s] == 0:
+            for q in range(n_q):
+                f = piece_face[q]
+                if f != own_lo[s] and f != own_hi[s]:
+                    if fill:
+                        out[at + m] = q
+                    m += 1
+        elif set_state[s] == 1:
+            for r in range(3):
+                lo[r] = _cell_index(set_box[s, r], origin[r], inv_cell[r], dims[r])
+                hi[r] = _cell_index(set_box[s, 3 + r], origin[r], inv_cell[r], dims[r])
+            for i in range(lo[0], hi[0] + 1):
+                for j in range(lo[1], hi[1] + 1):
+                    for k in range(lo[2], hi[2] + 1):
+                        c = (i * dims[1] + j) * dims[2] + k
+                        for e in range(cell_start[c], cell_start[c + 1]):
+                            q = items[e]
+                            if stamp[q] == s:
+                                continue
+                            stamp[q] = s
+                            f = piece_face[q]
+                            if f == own_lo[s] or f == own_hi[s]:
+                                continue
+                            if (piece_box[q, 0] <= set_box[s, 3] and set_box[s, 0] <= piece_box[q, 3]
+                                    and piece_box[q, 1] <= set_box[s, 4]
+                                    and set_box[s, 1] <= piece_box[q, 4]
+                                    and piece_box[q, 2] <= set_box[s, 5]
+                                    and set_box[s, 2] <= piece_box[q, 5]):
+                                if fill:
+                                    out[at + m] = q
+                                m += 1
+            if fill and m > 1:
+                out[at:at + m] = np.sort(out[at:at + m])
+        if not fill:
+            out[s] = m
+
+
+@_jit
 def _ring_clip_moments(xy, start, stop, bx0, by0, bx1, by1, buf_a, buf_b):
     """Signed area and first moments (A, Sx, Sy) of ring ``xy[start:stop]`` clipped to
     the box (Sutherland-Hodgman; exact for the area and moments of non-convex rings)."""
@@ -430,10 +669,115 @@ def _polygons(xy: FloatArray, cnt: IntArray, tiny: float):
     return geoms[ok], keep[ok]
 
 
+# ------------------------------------------------------------------ occluder culling
+CULL = True
+"""Default of ``lit_polygons(cull=...)``: clip only the pieces that can meet a beam."""
+CULL_SLACK = 1e-9
+"""Relative slack (to the scene size) by which the culling solids exceed the clipping
+half-spaces: it covers the rounding of the clipping kernel (about 1e-15 of the scene)."""
+CULL_PAD = 1e-6
+"""Relative padding (to the scene size) of the culling boxes (rounding of the boxes)."""
+CULL_LIMIT = 1e4
+"""Culling solids larger than this (relative to the scene size) keep every piece."""
+
+
+def _piece_boxes(pieces: Pieces) -> FloatArray:
+    """(Q, 6) [m]: each piece's axis-aligned box (lo xyz, hi xyz)."""
+    return np.ascontiguousarray(np.concatenate([pieces.verts.min(axis=1),
+                                                pieces.verts.max(axis=1)], axis=1))
+
+
+def _bucket_grid(piece_box: FloatArray) -> tuple:
+    """Uniform grid of about one bucket per piece over the pieces' boxes: (origin (3,),
+    inverse bucket size (3,) [1/m], dims (3,), cell_start (B + 1,), items)."""
+    lo = piece_box[:, :3].min(axis=0)
+    hi = piece_box[:, 3:].max(axis=0)
+    ext = hi - lo
+    ext = np.maximum(ext, 1e-3 * max(float(ext.max()), 1e-300))
+    side = (np.prod(ext) / max(len(piece_box), 1)) ** (1.0 / 3.0)
+    dims = np.clip(np.ceil(ext / side), 1, 1024).astype(np.int64)
+    inv = dims / ext
+    cell_start = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
+    dummy = np.zeros(0, dtype=np.int64)
+    use(_bucket_fill)(piece_box, lo, inv, dims, cell_start, False, dummy)
+    np.cumsum(cell_start, out=cell_start)
+    items = np.empty(cell_start[-1], dtype=np.int64)
+    use(_bucket_fill)(piece_box, lo, inv, dims, cell_start, True, items)
+    return lo, inv, dims, cell_start, items
+
+
+def _occluder_jobs(pieces: Pieces, planes: FloatArray, nplanes: IntArray, set_a: FloatArray,
+                   set_b: FloatArray, own_lo: IntArray, own_hi: IntArray, scale: float,
+                   cull: bool, stats: dict | None):
+    """Chunks ``(job_set, job_piece)`` (at most :data:`TRIPLES_PER_CHUNK` jobs unless one
+    set has more) of the (set, piece) clipping jobs, sets ascending, each set's pieces
+    ascending, less the pieces of faces ``own_lo[s]``, ``own_hi[s]`` (-1: none).
+
+    With ``cull``, only the pieces whose box meets the set's culling box
+    (:func:`_beam_boxes`), found in a bucket grid: a conservative test, so the clipped
+    pieces that are dropped would all have come out empty (the culling solid contains
+    the clipping region widened by :data:`CULL_SLACK`, and the boxes are padded by
+    :data:`CULL_PAD`), and the shadows are those of the unculled run, in its order.
+    """
+    n_s = len(own_lo)
+    n_q = len(pieces.face)
+    per_face = np.diff(pieces.face_start)
+    n_lo = np.where(own_lo >= 0, per_face[np.maximum(own_lo, 0)], 0)
+    n_hi = np.where((own_hi >= 0) & (own_hi != own_lo), per_face[np.maximum(own_hi, 0)], 0)
+    unculled = n_q - n_lo - n_hi
+    if cull:
+        piece_box = _piece_boxes(pieces)
+        grid = _bucket_grid(piece_box)
+        box = np.empty((n_s, 6))
+        state = np.empty(n_s, dtype=np.int64)
+        use(_beam_boxes)(np.ascontiguousarray(planes), nplanes.astype(np.int64),
+                         np.ascontiguousarray(set_a), np.ascontiguousarray(set_b),
+                         CULL_SLACK * scale, CULL_PAD * scale, CULL_LIMIT * scale, box, state)
+        own_lo = own_lo.astype(np.int64)
+        own_hi = own_hi.astype(np.int64)
+        counts = np.empty(n_s, dtype=np.int64)
+
+        def select(s0, s1, fill, start, out):
+            stamp = np.full(n_q, -1, dtype=np.int64)
+            use(_select_pieces)(box[s0:s1], state[s0:s1], own_lo[s0:s1], own_hi[s0:s1],
+                                piece_box, pieces.face, *grid, stamp, fill, start, out)
+
+        select(0, n_s, False, counts, counts)
+    else:
+        counts = unculled
+    if stats is not None:
+        stats["occluder_jobs"] = stats.get("occluder_jobs", 0) + int(counts.sum())
+        stats["occluder_jobs_unculled"] = (stats.get("occluder_jobs_unculled", 0)
+                                           + int(unculled.sum()))
+        if cull:
+            stats["occluder_sets_unboxed"] = (stats.get("occluder_sets_unboxed", 0)
+                                              + int(np.sum(state == 0)))
+    ends = np.cumsum(counts)
+    s0 = 0
+    while s0 < n_s:
+        done = ends[s0 - 1] if s0 else 0
+        s1 = max(s0 + 1, int(np.searchsorted(ends, done + TRIPLES_PER_CHUNK, side="right")))
+        job_set = np.repeat(np.arange(s0, s1), counts[s0:s1])
+        if cull:
+            start = np.concatenate([[0], np.cumsum(counts[s0:s1])]).astype(np.int64)
+            job_piece = np.empty(int(start[-1]), dtype=np.int64)
+            select(s0, s1, True, start, job_piece)
+        else:
+            job_piece = np.tile(np.arange(n_q), s1 - s0)
+            every = np.repeat(np.arange(s0, s1), n_q)
+            f = pieces.face[job_piece]
+            keep = (f != own_lo[every]) & (f != own_hi[every])
+            job_piece = job_piece[keep]
+        if len(job_set):
+            yield job_set, job_piece
+        s0 = s1
+
+
 # ------------------------------------------------------------------ lit polygons
 def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: FloatArray,
                  faces: IntArray, types: npt.NDArray[np.uint8], images: FloatArray | None,
-                 height: float, rect: tuple[float, float, float, float], scale: float
+                 height: float, rect: tuple[float, float, float, float], scale: float,
+                 cull: bool | None = None, stats: dict | None = None
                  ) -> tuple[np.ndarray, npt.NDArray[np.bool_]]:
     """Lit regions (C,) of candidates on the plane ``z = height`` within ``rect``.
 
@@ -446,6 +790,15 @@ def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: Flo
         :func:`simulator.candidates.candidate_images` (``j = 0``: line of sight).
     rect : (x0, y0, x1, y1) [m]
         The map rectangle on the plane.
+    scale : float [m]
+        Scene size (tolerances).
+    cull : bool, optional
+        Clip only the pieces whose box meets the box of a segment's beam
+        (:func:`_occluder_jobs`; lossless); default :data:`CULL`.
+    stats : dict, optional
+        Adds ``occluder_jobs`` (the (candidate, segment, piece) clipping jobs run),
+        ``occluder_jobs_unculled`` (those without culling) and, with culling,
+        ``occluder_sets_unboxed`` (the (candidate, segment) sets that kept every piece).
 
     Returns
     -------
@@ -542,20 +895,13 @@ def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: Flo
                                               margin)
             extra += 1
         nplanes[sets] = extra
-    n_q = len(pieces.face)
-    shadows_of = [[] for _ in range(n_a)]
-    per_chunk = max(1, TRIPLES_PER_CHUNK // (n_q * (j + 1)))
     f_pad = np.concatenate([np.full((n_a, 1), -1), faces[alive], np.full((n_a, 1), -1)], axis=1)
-    for c0 in range(0, n_a, per_chunk):
-        c1 = min(n_a, c0 + per_chunk)
-        sets = np.arange(c0 * (j + 1), c1 * (j + 1))
-        job_set = np.repeat(sets, n_q)
-        job_piece = np.tile(np.arange(n_q), len(sets))
-        seg = job_set % (j + 1)
-        cand = job_set // (j + 1)
-        own = (pieces.face[job_piece] == f_pad[cand, seg]) | \
-              (pieces.face[job_piece] == f_pad[cand, seg + 1])
-        job_set, job_piece = job_set[~own], job_piece[~own]
+    own_lo = np.ascontiguousarray(f_pad[:, :-1]).reshape(-1)      # set c (j + 1) + s: f_s
+    own_hi = np.ascontiguousarray(f_pad[:, 1:]).reshape(-1)       # and f_{s+1}
+    shadows_of = [[] for _ in range(n_a)]
+    for job_set, job_piece in _occluder_jobs(pieces, planes, nplanes, set_a, set_b, own_lo,
+                                             own_hi, scale, CULL if cull is None else cull,
+                                             stats):
         xy, cnt = _run_jobs(pieces, job_piece, job_set, set_a, set_b, planes, nplanes,
                             set_apex, height)
         geoms, idx = _polygons(xy, cnt, tiny)
