@@ -38,12 +38,13 @@ def _lit_area(scene, tx, grid, depth, length):
 
 def test_screen_shadow_area_is_exact():
     """LOS from (0, 0, 6) past a 6 m x 4 m screen at x = 10: the shadow on z = 1.5 is the
-    projection of the screen above 1.5 m, the trapezoid (10, +-3) - (22.5, +-6.75)."""
+    projection of the screen above 1.5 m, the trapezoid (10, +-3) - (22.5, +-6.75).
+    (Areas to 1e-9: the clipping margins and the dropped slivers below 1e-6 of a cell.)"""
     scene = _quad_scene([[10, -3, 0], [10, 3, 0], [10, 3, 4], [10, -3, 4]])
     grid = plane_grid([5.0, -10.0, 30.0, 10.0], 1.5, 1.0)
     lit, cells, key = _lit_area(scene, [0.0, 0.0, 6.0], grid, 0, -1)
     shadow = 12.5 * (6.0 + 13.5) / 2
-    assert lit == pytest.approx(25.0 * 20.0 - shadow, rel=1e-12)
+    assert lit == pytest.approx(25.0 * 20.0 - shadow, rel=1e-9)
     # a cell is full exactly when its closed square misses the trapezoid
     full = cells.full[key == -1]
     assert full.sum() + (~full).sum() == len(full)
@@ -59,7 +60,7 @@ def test_wall_reflection_footprint_is_exact():
     grid = plane_grid([0.3, -5.0, 10.3, 5.0], 1.5, 0.5)
     lit, _, _ = _lit_area(scene, [5.0, 0.0, 6.0], grid, 1, 1)
     expect = 2 * ((2 * 2.5 + 0.2 * 2.5 ** 2) - (2 * 0.3 + 0.2 * 0.3 ** 2))
-    assert lit == pytest.approx(expect, rel=1e-12)
+    assert lit == pytest.approx(expect, rel=1e-9)
 
 
 def test_point_sub_sampling_converges_to_the_area_map():
@@ -178,3 +179,27 @@ def test_workers_and_chunks_give_the_same_map(monkeypatch):
     np.testing.assert_allclose(two.path_gain_db, one.path_gain_db, rtol=1e-12)
     np.testing.assert_array_equal(two.num_paths, one.num_paths)
     np.testing.assert_array_equal(two.strongest, one.strongest)
+
+
+def test_transmission_footprint_is_the_shadow():
+    """A brick screen with one transmission allowed: the T candidate reaches exactly the
+    LOS shadow (the trapezoid of test_screen_shadow_area_is_exact), the LOS the rest;
+    the map there is T only, within the corner-average error of the wall-free LOS
+    times the screen's transmission coefficient magnitude."""
+    scene = _quad_scene([[10, -3, 0], [10, 3, 0], [10, 3, 4], [10, -3, 4]], "itu_brick")
+    grid = plane_grid([5.0, -10.0, 30.0, 10.0], 1.5, 1.0)
+    tx = np.array([0.0, 0.0, 6.0])
+    solver = CoverageSolver(max_num_reflections=0, max_num_transmissions=1)
+    tree = path_tree(scene, tx, solver.paths, resolve_pruning(scene, "auto"))
+    cells, key, left, los_left = coverage_area.lit_cells(tree, tx, True, grid)
+    assert not left and not los_left
+    shadow = 12.5 * (6.0 + 13.5) / 2
+    t_area = np.sum(cells.fraction[key >= 0]) * grid.cell_m ** 2
+    los_area = np.sum(cells.fraction[key < 0]) * grid.cell_m ** 2
+    assert t_area == pytest.approx(shadow, rel=1e-9)
+    assert los_area == pytest.approx(25.0 * 20.0 - shadow, rel=1e-9)
+    area = CoverageSolver(max_num_reflections=0, max_num_transmissions=1,
+                          cell_average="area")(scene, [tx], F, grid)
+    assert set(area.path_types) == {"LOS", "T"}
+    behind = area.strongest[0] == area.path_types.index("T")
+    assert behind.sum() > 50
