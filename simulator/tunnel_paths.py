@@ -40,6 +40,61 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def reflection_jones(tunnel: Tunnel, frequency_hz: float, d_launch: FloatArray,
+                     d_arrival: FloatArray, order: np.ndarray, surfaces: np.ndarray,
+                     k_in: FloatArray, normals: FloatArray, cos_inc: FloatArray) -> np.ndarray:
+    """Polarimetric reflection products of rays (P, 2, 2) [1], without spreading or phase.
+
+    Rows: (theta-hat, phi-hat) of the arrival direction ``d_arrival`` (P, 3); columns:
+    the same of the departure direction ``d_launch`` (P, 3). Each of the ``order`` (P,)
+    reflections applies ``r_TE s s^T + r_TM p_r p_i^T`` with the Fresnel (or layer
+    stack) coefficients of the surface's material at ``frequency_hz`` [Hz] and the
+    incidence angle ``arccos(cos_inc)``; ``surfaces``, ``k_in``, ``normals`` and
+    ``cos_inc`` are (P, K[, 3]) as in :class:`TunnelPaths`.
+    """
+    f = float(frequency_hz)
+    field = np.stack([_pol_vector(d_launch, "V"), _pol_vector(d_launch, "H")],
+                     axis=1).astype(np.complex128)                     # (P, 2, 3)
+    kmax = surfaces.shape[1] if surfaces.ndim == 2 else 0
+    roles = np.array([s.role for s in tunnel.surfaces])
+    for j in range(kmax):
+        act = np.flatnonzero(order > j)
+        if act.size == 0:
+            break
+        kin = k_in[act, j]
+        nrm = normals[act, j]
+        theta = np.arccos(np.clip(cos_inc[act, j], 0.0, 1.0))
+        r_te = np.empty(act.size, dtype=np.complex128)
+        r_tm = np.empty(act.size, dtype=np.complex128)
+        role = roles[surfaces[act, j]]
+        for rname in np.unique(role):
+            mm = role == rname
+            mat = tunnel.materials[rname]
+            if isinstance(mat, LayerStack):
+                c = stack_coefficients(mat, f, theta[mm])
+            else:
+                c = fresnel_coefficients(mat.eta(f), theta[mm])
+            r_te[mm], r_tm[mm] = c.r_te, c.r_tm
+        s = np.cross(kin, nrm)
+        sn = np.linalg.norm(s, axis=1)
+        normal_inc = sn < 1e-12
+        if np.any(normal_inc):
+            s[normal_inc] = _basis(kin[normal_inc])[0]
+            sn[normal_inc] = 1.0
+        s /= sn[:, None]
+        kr = kin - 2.0 * np.einsum("ij,ij->i", kin, nrm)[:, None] * nrm
+        p_i = np.cross(kin, s)
+        p_r = np.cross(kr, s)
+        e = field[act]
+        es = np.einsum("itj,ij->it", e, s)
+        ep = np.einsum("itj,ij->it", e, p_i)
+        field[act] = (r_te[:, None] * es)[:, :, None] * s[:, None, :] + \
+            (r_tm[:, None] * ep)[:, :, None] * p_r[:, None, :]
+    rx_basis = np.stack([_pol_vector(d_arrival, "V"), _pol_vector(d_arrival, "H")],
+                        axis=1)                                        # (P, 2, 3)
+    return np.einsum("irj,itj->irt", rx_basis, field)
+
+
 @dataclass(frozen=True)
 class TunnelPaths:
     """Exact tunnel paths (immutable): geometry of every path and the physics stage.
@@ -109,46 +164,8 @@ class TunnelPaths:
         if p == 0:
             return np.zeros((0, 2, 2), dtype=np.complex128)
         lam = SPEED_OF_LIGHT / f
-        field = np.stack([_pol_vector(self.d_launch, "V"), _pol_vector(self.d_launch, "H")],
-                         axis=1).astype(np.complex128)                     # (P, 2, 3)
-        kmax = self.surfaces.shape[1] if self.surfaces.ndim == 2 else 0
-        roles = np.array([s.role for s in self.tunnel.surfaces])
-        for j in range(kmax):
-            act = np.flatnonzero(self.order > j)
-            if act.size == 0:
-                break
-            kin = self.k_in[act, j]
-            nrm = self.normals[act, j]
-            theta = np.arccos(np.clip(self.cos_inc[act, j], 0.0, 1.0))
-            r_te = np.empty(act.size, dtype=np.complex128)
-            r_tm = np.empty(act.size, dtype=np.complex128)
-            role = roles[self.surfaces[act, j]]
-            for rname in np.unique(role):
-                mm = role == rname
-                mat = self.tunnel.materials[rname]
-                if isinstance(mat, LayerStack):
-                    c = stack_coefficients(mat, f, theta[mm])
-                else:
-                    c = fresnel_coefficients(mat.eta(f), theta[mm])
-                r_te[mm], r_tm[mm] = c.r_te, c.r_tm
-            s = np.cross(kin, nrm)
-            sn = np.linalg.norm(s, axis=1)
-            normal_inc = sn < 1e-12
-            if np.any(normal_inc):
-                s[normal_inc] = _basis(kin[normal_inc])[0]
-                sn[normal_inc] = 1.0
-            s /= sn[:, None]
-            kr = kin - 2.0 * np.einsum("ij,ij->i", kin, nrm)[:, None] * nrm
-            p_i = np.cross(kin, s)
-            p_r = np.cross(kr, s)
-            e = field[act]
-            es = np.einsum("itj,ij->it", e, s)
-            ep = np.einsum("itj,ij->it", e, p_i)
-            field[act] = (r_te[:, None] * es)[:, :, None] * s[:, None, :] + \
-                (r_tm[:, None] * ep)[:, :, None] * p_r[:, None, :]
-        rx_basis = np.stack([_pol_vector(self.d_arrival, "V"), _pol_vector(self.d_arrival, "H")],
-                            axis=1)                                        # (P, 2, 3)
-        m = np.einsum("irj,itj->irt", rx_basis, field)
+        m = reflection_jones(self.tunnel, f, self.d_launch, self.d_arrival, self.order,
+                             self.surfaces, self.k_in, self.normals, self.cos_inc)
         det_eff = np.maximum(np.abs(self.tube_det), lam * self.length_m)
         scale = (lam / (4.0 * np.pi)) * np.exp(0.5j * np.pi * self.caustics) / np.sqrt(det_eff)
         return m * scale[:, None, None]

@@ -330,7 +330,9 @@ def _trace_sequence(tunnel: Tunnel, tx: FloatArray, d0: FloatArray, seqs: np.nda
     to the launch parameters along ``_basis(d0)``, ``s`` distance along the last
     segment to the closest approach, ``length`` unfolded length; with
     ``details=True`` also reflection points, incident directions, normals, cosines,
-    the tube determinant at the receiver and the caustic count.
+    the tube determinant at the receiver and the caustic count. ``dD`` (m, 3, 2) is the
+    derivative of the last direction and ``dX_last`` (m, 3, 2) that of the last vertex
+    (the last reflection point, or the transmitter) with respect to the same parameters.
     """
     m = d0.shape[0]
     kmax = seqs.shape[1] if seqs.ndim == 2 else 0
@@ -401,7 +403,7 @@ def _trace_sequence(tunnel: Tunnel, tx: FloatArray, d0: FloatArray, seqs: np.nda
     J = dX + s[:, None, None] * dD
     J = J - d[:, :, None] * np.einsum("ij,ijk->ik", d, J)[:, None, :]
     ok &= s > 0.0
-    out.update(ok=ok, err=err, J=J, s=s, length=length + s, d_last=d)
+    out.update(ok=ok, err=err, J=J, s=s, length=length + s, d_last=d, dD=dD, dX_last=dX)
     if details:
         caust += _caustics_on_segment(dX, dD, d, np.maximum(s, 0.0))
         out.update(points=pts, k_in=kin, normals=nrm, cos_inc=cosi,

@@ -240,28 +240,41 @@ def test_mode_sum_reference_matches_the_image_method():
         assert abs(10 * np.log10(g_mode / g_img)) < 0.3, pol
 
 
-def _circular_case():
-    a = 2.0
-    tun = build_tunnel(CircularProfile(a), [StraightSection(1100.0)], {"walls": ROCK})
+def _circular_case(frequency_hz=9e8):
+    """900 MHz: radius 2 m, source 0.18 m and receivers 0.11 m off the axis, 400-1000 m.
+    2.4 GHz: the same scaled by 1/2 across (radius 1 m, offsets 0.09 m and 0.056 m), at
+    250-600 m, where the mode sum is EH11 (fits 2.976 / 2.979 vs 2.978 dB/100 m, ripple
+    0.35 dB; a 2 m tunnel reaches its far zone at 2.4 GHz only after several km)."""
+    if frequency_hz == 9e8:
+        a, scale, x0, x1 = 2.0, 1.0, 400.0, 1000.0
+    elif frequency_hz == 2.4e9:
+        a, scale, x0, x1 = 1.0, 0.5, 250.0, 600.0
+    else:
+        raise ValueError(frequency_hz)
+    tun = build_tunnel(CircularProfile(a), [StraightSection(x1 + 100.0)], {"walls": ROCK})
     zc = tun.profile.axis_height
-    x = np.linspace(400.0, 1000.0, 31)
-    rx = np.stack([x, np.full_like(x, -0.1), np.full_like(x, zc - 0.05)], 1)
-    return tun, np.array([2.0, 0.15, zc + 0.1]), rx, x
+    x = np.linspace(x0, x1, 31)
+    rx = np.stack([x, np.full_like(x, -0.1 * scale), np.full_like(x, zc - 0.05 * scale)], 1)
+    return tun, np.array([2.0, 0.15 * scale, zc + 0.1 * scale]), rx, x
 
 
-def test_circular_window_is_eh11_dominated():
-    """The full mode sum at the circular test's positions (400-1000 m, source and
-    receivers 0.18 m and 0.11 m off the axis) is a straight line in dB (ripple below
-    0.5 dB, measured 0.33) whose slope is the Marcatili-Schmeltzer EH11 rate within 1 %
-    (measured 2.639 and 2.642 vs 2.647 dB/100 m): the reference,
-    the window and the fit are right, so the gap of the GO sum is the solver's. TE01
-    (0.85 x the EH11 rate for eps_r 5) is excited about 30 dB below EH11 there."""
-    tun, tx, rx, x = _circular_case()
+@pytest.mark.parametrize("frequency_hz", [9e8, 2.4e9])
+def test_circular_window_is_eh11_dominated(frequency_hz):
+    """The full mode sum at the circular test's positions (900 MHz: 400-1000 m, source
+    and receivers 0.18 m and 0.11 m off the axis of a 2 m tunnel; 2.4 GHz: 250-600 m, the
+    same scaled to 1 m) is a straight line in dB (ripple below 0.5 dB, measured 0.33 and
+    0.35) whose slope is the Marcatili-Schmeltzer EH11 rate within 1 % (measured 2.639 /
+    2.642 vs 2.647 and 2.976 / 2.979 vs 2.978 dB/100 m): the reference, the windows and
+    the fit are right, so the gap of the GO sum is the solver's. TE01 (0.85 x the EH11
+    rate for eps_r 5) is excited about 30 dB below EH11 there."""
+    f = frequency_hz
+    tun, tx, rx, x = _circular_case(f)
     zc = tun.profile.axis_height
-    eta = ROCK.eta(9e8)
-    ref = 100 * marcatili_db_per_m(9e8, 2.0, eta)
+    a_m = tun.profile.radius
+    eta = ROCK.eta(f)
+    ref = 100 * marcatili_db_per_m(f, a_m, eta)
     for pol in ([0.0, 1.0], [1.0, 0.0]):
-        a = circular_mode_sum(9e8, 2.0, eta, tx - [0, 0, zc], rx - [0, 0, zc], pol, pol)
+        a = circular_mode_sum(f, a_m, eta, tx - [0, 0, zc], rx - [0, 0, zc], pol, pol)
         g = 20 * np.log10(np.abs(a))
         fit = fit_db_per_100m(x, g)
         assert fit == pytest.approx(ref, rel=0.01)
@@ -270,15 +283,20 @@ def test_circular_window_is_eh11_dominated():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="GO limit: in the far zone of a circular tunnel every "
-                   "ray family reaches the receiver inside its caustic zone (transverse "
-                   "wavenumber k_t a ~ 1-3); the exact-path GO sum is 7-11 dB above the mode "
-                   "sum and its slope is 2.08 (V) / 2.16 (H) vs 2.65 dB/100 m; uniform fold "
-                   "corrections and ray-density normalisation do not close it "
-                   "(validation/README.md, validation/tunnel_caustics.py)")
-def test_circular_tunnel_marcatili_schmeltzer():
-    tun, tx, rx, x = _circular_case()
-    fits, _ = _fits(tun, tx, rx, x, 9e8, 250_000, 14)
-    ref = 100 * marcatili_db_per_m(9e8, 2.0, ROCK.eta(9e8))
+@pytest.mark.parametrize("frequency_hz", [9e8, 2.4e9])
+@pytest.mark.xfail(strict=True, reason="ray-theory limit: the exact-path GO sum is 8-14 dB above "
+                   "the mode sum and decays at 2.08 / 2.16 (900 MHz) and 1.02 / 1.05 (2.4 GHz) "
+                   "vs 2.65 and 2.98 dB/100 m (V / H). Uniform caustic fields (Airy or Bessel "
+                   "pairs, the ring integral of simulator/tunnel_ring.py) cut the excess to "
+                   "2-5 dB but not the slope (ring: 1.32 / 1.77 and 1.45 / 2.00): each "
+                   "meridional ray stays TE or TM over all its bounces, so the ring sums "
+                   "decay at the TE and TM rates (each verified against the scalar mode sum), "
+                   "never at EH11's mean of the two, a vector-wave effect of the "
+                   "sub-wavelength focus (validation/README.md, tunnel_caustics.py)")
+def test_circular_tunnel_marcatili_schmeltzer(frequency_hz):
+    f = frequency_hz
+    tun, tx, rx, x = _circular_case(f)
+    fits, _ = _fits(tun, tx, rx, x, f, 250_000, 14)
+    ref = 100 * marcatili_db_per_m(f, tun.profile.radius, ROCK.eta(f))
     for pol in ("V", "H"):
         assert fits[pol] == pytest.approx(ref, rel=0.10), (pol, fits[pol], ref)
