@@ -61,8 +61,13 @@ optics, but GO itself fails where the receiver lies inside the transverse causti
 zone of the ray families: the far zone of a circular tunnel (transverse wavenumber
 ``k_t a`` of 0.4-2.7 at 400-1000 m for a 2 m radius at 900 MHz: the sum is ~10 dB too
 strong and its slope 2.1 instead of the 2.65 dB/100 m of EH11) and the gallery rays of
-bends (V in a 200 m bend: 0.5 instead of 2.7 dB/100 m). A uniform fold correction or
-ray-density normalisation does not fix this (validation/tunnel_caustics.py).
+bends (V in a 200 m bend: 0.5 instead of 2.7 dB/100 m). In the circular tunnel the
+uniform field of the axial caustic (the ring integral of :mod:`simulator.tunnel_ring`)
+removes the ripple and most of the excess but not the slope: each ray of a near-axis
+ring stays TE or TM over all its bounces, so the ray sum decays at the TE and TM rates
+(each checked against the scalar mode sum), never at EH11's mean of the two, a
+vector-wave effect outside ray optics (validation/tunnel_caustics.py); the ring is
+therefore not part of the physical stage.
 
 Walls are half-spaces of their material (Fresnel coefficients of
 :func:`physics.multilayer.fresnel_coefficients`), as in the modal theory of

@@ -73,7 +73,10 @@ def test_ring_of_an_axial_source_is_the_bessel_form(te_walls, delta):
     """Source on the axis, scalar walls: the ring of a reflection order is rotationally
     symmetric, so the engine's azimuthal quadrature must equal the Bessel form of the
     order's two exact GO rays (near and far side of the axis) at any distance delta from
-    the axis, from deep inside the caustic zone (k_t delta ~ 0.03) to outside (~3)."""
+    the axis, from deep inside the caustic zone (k_t delta = 0.03, where the capped GO
+    pair is 3.4 x too strong) to outside (4.6): measured within 0.07 %, except 1.7 % at
+    order 1 with delta = 1.2 m (0.6 a: the near and far rays' polar angles differ by
+    half, and the ring's phase is no longer k_t delta cos(phi))."""
     f = 9e8
     k = 2 * np.pi * f / SPEED_OF_LIGHT
     lam = SPEED_OF_LIGHT / f
@@ -95,9 +98,8 @@ def test_ring_of_an_axial_source_is_the_bessel_form(te_walls, delta):
                           int(p.caustics[near]), k)
         got = u[fams["path_family"][near]]
         assert fams["path_family"][far] == fams["path_family"][near]
-        # the Bessel form keeps the first two azimuthal harmonics of the ring; at
-        # k_t delta ~ 1.6 (order 1, delta 1.2 m) the next ones show (measured 1.7 %)
-        assert abs(got - ref) < (0.01 if delta < 1.0 else 0.03) * abs(ref), (o, got, ref)
+        tol = 0.03 if (delta > 1.0 and o == 1) else 0.005
+        assert abs(got - ref) < tol * abs(ref), (o, got, ref)
 
 
 def test_ring_is_finite_on_the_axis_and_continuous(te_walls):

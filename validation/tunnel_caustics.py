@@ -1,49 +1,67 @@
-"""Circular tunnel: why the exact-path GO sum misses the EH11 rate, and what does not fix it.
+"""Circular tunnel: why the exact-path GO sum misses the EH11 rate, and what caustic
+corrections do and do not fix.
 
-Case of tests/test_tunnel_modal.py: straight circular tunnel, radius 2 m, eps_r 5,
-0.01 S/m, 900 MHz, source 0.18 m and receivers 0.11 m off the axis, 31 receivers at
-400-1000 m; 30 reflections, 250 000 rays in a 14-degree cone. Compared along the axis:
+Cases of tests/test_tunnel_modal.py (``_circular_case``): straight circular tunnel,
+eps_r 5, 0.01 S/m; 900 MHz: radius 2 m, source 0.18 m and receivers 0.11 m off the
+axis, 31 receivers at 400-1000 m; 2.4 GHz: the same scaled by 1/2 across (radius 1 m),
+31 receivers at 250-600 m. 30 reflections, 250 000 rays in a 14-degree cone. Compared
+along the axis:
 
-- ``mode``: the mode sum of tests/tunnel_reference.py (Marcatili-Schmeltzer modes,
+- ``mode sum``: the mode sum of tests/tunnel_reference.py (Marcatili-Schmeltzer modes,
   normalisation checked against the image method of a rectangular tunnel);
 - ``GO``: the engine (ray-tube amplitudes, caustic phases, cap ``|det J| >= lambda L``);
-- ``KL``: the pairs of rays of one reflection order whose caustic counts differ by one
-  (the two rays of a fold; always the longer one has the extra caustic) replaced by the
-  uniform Airy form of Kravtsov and Ludwig,
+- ``KL (Airy pairs)``: the pairs of rays of one reflection order whose caustic counts
+  differ by one, nearest in launch direction (the two rays of a fold; always the longer
+  one has the extra caustic), replaced by the uniform Airy form of Kravtsov and Ludwig,
   ``e^{-jk Lbar} sqrt(pi) [e^{j pi/4} zeta^{1/4} (b1 + b2) Ai(-zeta)
   + e^{-j pi/4} zeta^{-1/4} (b2 - b1) Ai'(-zeta)]``, ``(2/3) zeta^{3/2} = k (L2 - L1) / 2``,
   with the uncapped GO amplitudes b1, b2 (Yu. A. Kravtsov, Radiophys. Quantum
   Electron. 7, 1964; D. Ludwig, Comm. Pure Appl. Math. 19, 1966);
-- ``RDN``: ray-density normalisation (Didascalou et al., IEEE TAP 48(9), 2001): the
-  amplitude of each exact path from the number of launched rays of its order that
-  pass within ``alpha L / sqrt(3)`` of the receiver, nearest to it in launch
+- ``Bessel pairs``: the same caustic-count pairs, but paired across the axis (launch
+  azimuths closest to opposite), replaced by the uniform form of an axial caustic,
+  ``2 pi e^{j(pi c/2 + pi/4)} e^{-jk Lbar} [A0 J0(z) + j A1 J1(z)]``,
+  ``z = k (L2 - L1) / 2``, ``A0 +- A1 = sqrt(z / 2 pi) b1,2``
+  (:func:`simulator.tunnel_ring.bessel_pair`);
+- ``ring, N``: every family (receiver, reflection sequence) replaced by its ring
+  integral (:mod:`simulator.tunnel_ring`: Maslov integral, stationary phase in the
+  polar launch angle, N-point quadrature over the launch azimuth), at N = 16, 32, 64;
+- ``RDN``: ray-density normalisation (Didascalou et al., IEEE TAP 48(9), 2001), 900 MHz
+  only: the amplitude of each exact path from the number of launched rays of its order
+  that pass within ``alpha L / sqrt(3)`` of the receiver, nearest to it in launch
   direction, ``|a|^2 = |M|^2 (lambda / 4 pi)^2 N alpha^2 / (pi r^2)``, with the exact
   path's phase; at 250 000 and 1 000 000 launched rays.
 
-Also printed: the transverse wavenumber ``k_t a = k a sin(angle to the axis)`` of the
-strongest paths (GO needs ``k_t a >> 1`` in the cross-section).
+Then the diagnostic that separates caustic from polarisation effects: source and
+receivers on the axis, ring sums of orders 1-40 plus the line of sight with walls whose
+reflection coefficient is the TE one for both polarisations, the TM one, or the true
+pair, against the l = 0 (EH_1m) mode sums with the matching wall factor
+``Re(1/sqrt(K-1))``, ``Re(K/sqrt(K-1))`` or their mean (EH).
 
-Run: ``.venv/bin/python validation/tunnel_caustics.py`` (about 5 minutes on 2 cores).
+Run: ``.venv/bin/python validation/tunnel_caustics.py`` (about 8 minutes on 2 cores).
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
-from scipy.special import airy
+from scipy.special import airy, jn_zeros, jv
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import simulator.tunnel_paths as tunnel_paths  # noqa: E402
 from physics.materials import SPEED_OF_LIGHT  # noqa: E402
+from physics.multilayer import fresnel_coefficients  # noqa: E402
 from simulator.tunnel import TunnelSolver  # noqa: E402
 from simulator.tunnel_rays import _trace_free, hammersley_directions  # noqa: E402
+from simulator.tunnel_ring import bessel_pair, ring_field, ring_gain, trace_rings  # noqa: E402
 from tests.test_tunnel_modal import ROCK, _circular_case  # noqa: E402
-from tests.tunnel_reference import circular_mode_sum, fit_db_per_100m  # noqa: E402
+from tests.tunnel_reference import (_modal_factors, circular_mode_sum,  # noqa: E402
+                                    fit_db_per_100m, marcatili_db_per_m)
 
-F = 9e8
 POLS = {"V": (0, np.array([0.0, 1.0])), "H": (1, np.array([1.0, 0.0]))}
 
 
@@ -67,11 +85,11 @@ def _fold_pairs(p):
     return out
 
 
-def kl_gain(p, pol):
-    lam = SPEED_OF_LIGHT / F
+def kl_gain(p, pol, f):
+    lam = SPEED_OF_LIGHT / f
     k = 2 * np.pi / lam
     kk = POLS[pol][0]
-    a = p.jones(F)[:, kk, kk]
+    a = p.jones(f)[:, kk, kk]
     det_eff = np.maximum(np.abs(p.tube_det), lam * p.length_m)
     b = a * np.sqrt(det_eff / np.abs(p.tube_det)) * np.exp(-0.5j * np.pi * p.caustics)
     field = a * np.exp(-1j * k * p.length_m)
@@ -92,9 +110,9 @@ def kl_gain(p, pol):
     return np.abs(tot) ** 2, len(pairs), longer
 
 
-def rdn_gains(p, tun, tx, rx, rays):
+def rdn_gains(p, tun, tx, rx, rays, f):
     """Ray-density normalised gains (V, H) with ``rays`` launched rays (forward cone)."""
-    lam = SPEED_OF_LIGHT / F
+    lam = SPEED_OF_LIGHT / f
     n_fw = (rays + 1) // 2
     dirs, om = hammersley_directions(n_fw, [1.0, 0.0, 0.0], np.radians(14.0))
     alpha = np.sqrt(om / n_fw)
@@ -123,46 +141,182 @@ def rdn_gains(p, tun, tx, rx, rays):
     r_s = alpha * p.length_m / np.sqrt(3.0)
     out = {}
     for pol, (kk, _) in POLS.items():
-        a = p.jones(F)[:, kk, kk] * np.sqrt(det_eff) * np.sqrt(count * alpha**2 / (np.pi * r_s**2))
+        a = p.jones(f)[:, kk, kk] * np.sqrt(det_eff) * np.sqrt(count * alpha**2 / (np.pi * r_s**2))
         tot = np.zeros(rx.shape[0], complex)
-        np.add.at(tot, p.rx, a * np.exp(-2j * np.pi * F * p.delay_s))
+        np.add.at(tot, p.rx, a * np.exp(-2j * np.pi * f * p.delay_s))
         out[pol] = np.abs(tot) ** 2
     return out
 
 
-def main() -> None:
-    tun, tx, rx, x = _circular_case()
+def _azimuth(d):
+    return np.arctan2(d[..., 2], d[..., 1])
+
+
+def _axial_pairs(p):
+    """(near, far) path pairs of one receiver and order: caustic counts c and c + 1,
+    launch azimuths closest to opposite (the two sides of the axial caustic)."""
+    out = []
+    for r in range(p.receivers.shape[0]):
+        for o in np.unique(p.order[p.rx == r]):
+            idx = np.flatnonzero((p.rx == r) & (p.order == o))
+            used: set[int] = set()
+            for i in idx[np.argsort(p.caustics[idx], kind="stable")]:
+                if i in used:
+                    continue
+                cand = [j for j in idx if j not in used and j != i
+                        and p.caustics[j] == p.caustics[i] + 1]
+                if cand:
+                    j = max(cand, key=lambda j: abs(np.angle(np.exp(
+                        1j * (_azimuth(p.d_launch[i]) - _azimuth(p.d_launch[j]))))))
+                    out.append((int(i), int(j)))
+                    used |= {int(i), int(j)}
+    return out
+
+
+def bessel_gain(p, pol, f):
+    """GO pairs across the axial caustic replaced by their uniform Bessel form
+    (:func:`simulator.tunnel_ring.bessel_pair`), other paths GO."""
+    lam = SPEED_OF_LIGHT / f
+    k = 2 * np.pi / lam
+    kk = POLS[pol][0]
+    a = p.jones(f)[:, kk, kk]
+    det_eff = np.maximum(np.abs(p.tube_det), lam * p.length_m)
+    b = a * np.sqrt(det_eff / np.abs(p.tube_det)) * np.exp(-0.5j * np.pi * p.caustics)
+    field = a * np.exp(-1j * k * p.length_m)
+    pairs = _axial_pairs(p)
+    for i, j in pairs:
+        field[i] = bessel_pair(b[i], b[j], p.length_m[i], p.length_m[j], int(p.caustics[i]), k)
+        field[j] = 0.0
+    tot = np.zeros(p.receivers.shape[0], complex)
+    np.add.at(tot, p.rx, field)
+    return np.abs(tot) ** 2, len(pairs)
+
+
+class _ScalarWalls:
+    """Walls with one reflection coefficient for both polarisations (``"te"`` or
+    ``"tm"``): a scalar diagnostic, not a material."""
+
+    def __init__(self, which):
+        self.which = which
+
+    def __enter__(self):
+        def coeff(eta, theta):
+            c = fresnel_coefficients(eta, theta)
+            r = c.r_te if self.which == "te" else c.r_tm
+            return type("C", (), {"r_te": r, "r_tm": r})()
+        if self.which != "true":
+            tunnel_paths.fresnel_coefficients = coeff
+        return self
+
+    def __exit__(self, *exc):
+        tunnel_paths.fresnel_coefficients = fresnel_coefficients
+
+
+def l0_mode_sum(f, a, nu, x):
+    """Axis field of an on-axis source: the l = 0 (EH1m) terms of the mode sum with wall
+    factor ``nu`` (Re(1/sqrt(K-1)) for TE walls, Re(K/sqrt(K-1)) TM, their mean EH)."""
+    lam = SPEED_OF_LIGHT / f
+    k = 2 * np.pi / lam
+    tot = np.zeros(x.size, complex)
+    for u in jn_zeros(0, 60):
+        if u > 0.9 * k * a:
+            break
+        beta = np.sqrt(k**2 - (u / a) ** 2)
+        al = (u / (2 * np.pi)) ** 2 * lam**2 / a**3
+        norm = np.pi * a**2 * jv(1, u) ** 2
+        tot += lam * np.exp(-1j * beta * x - al * nu * x) / (2 * beta * norm)
+    return tot
+
+
+def scalar_diagnostic(f, orders=40, n_azimuth=32):
+    """Source and receivers on the axis of the case's tunnel: ring sums over orders
+    1..``orders`` plus line of sight, with TE-only, TM-only and true walls, against the
+    l = 0 mode sums with the matching wall factor. Rows (walls, ring fit, mode fit,
+    mean and max abs level difference)."""
+    tun, tx, rx, x = _circular_case(f)
+    a = tun.profile.radius
     zc = tun.profile.axis_height
-    p = TunnelSolver(max_reflections=30, rays=250_000, cone_half_angle_deg=14)(tun, tx, rx)
-    k = 2 * np.pi * F / SPEED_OF_LIGHT
+    tx = np.array([tx[0], 0.0, zc])
+    rx = np.stack([x, np.zeros_like(x), np.full_like(x, zc)], 1)
+    n = np.arange(1, orders + 1)
+    frx = np.repeat(np.arange(x.size), orders)
+    ford = np.tile(n, x.size)
+    seqs = np.where(np.arange(orders)[None, :] < ford[:, None], 0, -1)
+    th0 = np.arctan(2 * a * ford / (x[frx] - tx[0]))
+    rays = trace_rings(tun, tx, np.array([1.0, 0, 0]), rx[frx], seqs, ford, th0, n_azimuth)
+    lam = SPEED_OF_LIGHT / f
+    k = 2 * np.pi / lam
+    nu_eh, nu_te, nu_tm = _modal_factors(ROCK.eta(f))
     rows = []
-    curves = {}
-    rdn = {n: rdn_gains(p, tun, tx, rx, n) for n in (250_000, 1_000_000)}
-    for pol, (_, vec) in POLS.items():
-        mode = np.abs(circular_mode_sum(F, 2.0, ROCK.eta(F), tx - [0, 0, zc], rx - [0, 0, zc],
-                                        vec, vec)) ** 2
-        kl, npairs, longer = kl_gain(p, pol)
-        curves[pol] = {"mode": mode, "GO": p.received_gain(F, pol), "KL": kl,
-                       "RDN 250k": rdn[250_000][pol], "RDN 1M": rdn[1_000_000][pol]}
-        for name, g in curves[pol].items():
-            gdb = 10 * np.log10(g)
-            rows.append((pol, name, fit_db_per_100m(x, gdb),
-                         float(np.mean(gdb - 10 * np.log10(mode))),
-                         float(np.max(np.abs(gdb - np.polyval(np.polyfit(x, gdb, 1), x))))))
-    print(f"{p.num_paths} paths, {npairs} fold pairs (longer ray has the extra caustic in "
-          f"{longer:.0%})")
-    print("| pol | field | fit [dB/100 m] | mean level - mode sum [dB] | max ripple [dB] |")
-    print("|---|---|---|---|---|")
-    for pol, name, fit, dl, rip in rows:
-        print(f"| {pol} | {name} | {fit:.2f} | {dl:+.1f} | {rip:.1f} |")
-    a_v = np.abs(p.coefficients(F, "V"))
-    for r in (0, rx.shape[0] - 1):
-        idx = p.for_receiver(r)
-        top = idx[np.argsort(-a_v[idx])[:5]]
-        kta = k * 2.0 * np.sqrt(1.0 - p.d_launch[top, 0] ** 2)
-        rel = np.abs(p.tube_det[top]) / p.length_m[top] ** 2
-        print(f"x = {x[r]:.0f} m: strongest paths: order {p.order[top].tolist()}, "
-              f"k_t a {np.round(kta, 1).tolist()}, |det J| / L^2 {np.round(rel, 4).tolist()}")
+    for walls, nu in (("TE", nu_te), ("TM", nu_tm), ("true", nu_eh)):
+        with _ScalarWalls(walls.lower()):
+            u = ring_field(tun, rays, frx.size, n_azimuth, f)[:, 0, 0]
+        d = x - tx[0]
+        tot = lam / (4 * np.pi * d) * np.exp(-1j * k * d)
+        np.add.at(tot, frx, u)
+        g = 20 * np.log10(np.abs(tot))
+        m = 20 * np.log10(np.abs(l0_mode_sum(f, a, nu, d)))
+        rows.append((walls, nu, fit_db_per_100m(x, g), fit_db_per_100m(x, m),
+                     float(np.mean(g - m)), float(np.max(np.abs(g - m)))))
+    return rows, bool(rays["ok"].all())
+
+
+def _row(x, g, mode):
+    gdb = 10 * np.log10(g)
+    return (fit_db_per_100m(x, gdb), float(np.mean(gdb - 10 * np.log10(mode))),
+            float(np.max(np.abs(gdb - np.polyval(np.polyfit(x, gdb, 1), x)))))
+
+
+def main() -> None:
+    for f in (9e8, 2.4e9):
+        tun, tx, rx, x = _circular_case(f)
+        a = tun.profile.radius
+        zc = tun.profile.axis_height
+        t0 = time.perf_counter()
+        p = TunnelSolver(max_reflections=30, rays=250_000, cone_half_angle_deg=14)(tun, tx, rx)
+        t_go = time.perf_counter() - t0
+        rings, infos, t_ring = {}, {}, {}
+        for n_az in (16, 32, 64):
+            t0 = time.perf_counter()
+            _, infos[n_az] = ring_gain(p, f, "V", n_azimuth=n_az)
+            t_ring[n_az] = time.perf_counter() - t0
+            rings[n_az] = (infos[n_az]["families"], infos[n_az]["rays"])
+        info = infos[32]
+        ref = 100 * marcatili_db_per_m(f, a, ROCK.eta(f))
+        print(f"\n### {f / 1e9:g} GHz, radius {a:g} m, {x[0]:.0f}-{x[-1]:.0f} m "
+              f"(Marcatili-Schmeltzer EH11 {ref:.3f} dB/100 m)\n")
+        print(f"{p.num_paths} paths; exact-path GO solver {t_go:.1f} s; ring families "
+              f"{info['families_ring']} (kept GO: {info['families_go']}, of which not "
+              f"resolved at N = 32: {info['families_unresolved']}), ring tracing "
+              + ", ".join(f"{t_ring[n]:.1f} s at N = {n}" for n in t_ring)
+              + f" (N = 32: {t_ring[32] / t_go:.2f} x the solver)\n")
+        print("| pol | field | fit [dB/100 m] | mean level - mode sum [dB] | max ripple [dB] |")
+        print("|---|---|---|---|---|")
+        rdn = ({n: rdn_gains(p, tun, tx, rx, n, f) for n in (250_000, 1_000_000)}
+               if f == 9e8 else {})
+        for pol, (_, vec) in POLS.items():
+            mode = np.abs(circular_mode_sum(f, a, ROCK.eta(f), tx - [0, 0, zc], rx - [0, 0, zc],
+                                            vec, vec)) ** 2
+            kl, _, _ = kl_gain(p, pol, f)
+            bes, npairs = bessel_gain(p, pol, f)
+            curves = {"mode sum": mode, "GO": p.received_gain(f, pol), "KL (Airy pairs)": kl,
+                      f"Bessel pairs ({npairs})": bes}
+            for n_az in (16, 32, 64):
+                curves[f"ring, N = {n_az}"] = ring_gain(p, f, pol, n_azimuth=n_az,
+                                                        rings=rings[n_az])[0]
+            for n, g in rdn.items():
+                curves[f"RDN {n // 1000}k"] = g[pol]
+            for name, g in curves.items():
+                fit, dl, rip = _row(x, g, mode)
+                print(f"| {pol} | {name} | {fit:.2f} | {dl:+.1f} | {rip:.1f} |")
+        rows, ok = scalar_diagnostic(f)
+        print(f"\nsource and receivers on the axis, ring sums (orders 1-40, all rings "
+              f"complete: {ok}) vs l = 0 mode sums:\n")
+        print("| walls | nu | ring fit [dB/100 m] | mode-sum fit [dB/100 m] | "
+              "mean / max abs level difference [dB] |")
+        print("|---|---|---|---|---|")
+        for walls, nu, fr, fm, dm, dx in rows:
+            print(f"| {walls} | {nu:.2f} | {fr:.2f} | {fm:.2f} | {dm:+.2f} / {dx:.2f} |")
 
 
 if __name__ == "__main__":
