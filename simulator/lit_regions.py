@@ -30,6 +30,14 @@ area fraction and the centroid of the lit part (exact polygon clipping per cell,
 Sutherland-Hodgman on each ring, whose signed area and first moments are exact
 even for non-convex rings), and whether the whole cell is lit.
 
+Occluder culling (lossless): a piece is clipped for segment ``s`` only when its
+axis-aligned box meets a box, in the segment's real frame, that contains the
+segment's clipping region (the cone through the window's bounding box, between the
+ordering planes; see :func:`_beam_boxes`), found in a uniform bucket grid of the
+pieces. Every piece left out would have been clipped away entirely, so the shadows
+are those of clipping every piece, in the same order (``lit_polygons(cull=False)``
+runs without it).
+
 Convex pieces: a face whose convex hull has the area of its triangles is one piece
 (its hull), any other face contributes its triangles. Clipping and projection run in
 compiled kernels (numba; the same source runs as Python when numba is absent, see
@@ -178,7 +186,7 @@ def _clip_project(verts, count, job_piece, job_set, set_a, set_b, set_planes, se
 
 
 @_jit
-def _beam_boxes(planes, nplanes, set_a, set_b, slack, pad, limit, out_box, out_state):
+def _beam_boxes(planes, nplanes, set_inv, set_b, slack, pad, limit, out_box, out_state):
     """Real-frame boxes of the occluder clipping regions (see :func:`_occluder_jobs`).
 
     Set ``s`` keeps the part of space with ``p . x > d`` for its planes (0-3: the cone
@@ -191,10 +199,25 @@ def _beam_boxes(planes, nplanes, set_a, set_b, slack, pad, limit, out_box, out_s
     ``P & H``, whose vertices are the corners in ``H`` and the crossings of ``dH`` by
     the segments between corners (all 28 pairs, a superset of the edges). The box of
     set ``s`` is the intersection over ``H`` of the real-frame boxes of those points
-    (``x_real = A^T (x - b)``), padded by ``pad``: ``out_box[s]`` = (lo xyz, hi xyz).
+    (``x_real = A^-1 (x - b)``, ``set_inv`` = ``A^-1``), padded by ``pad``:
+    ``out_box[s]`` = (lo xyz, hi xyz) [m].
     ``out_state[s]``: 1 box valid, 2 nothing can survive (an empty ``P & H``), 0 no
     box (a plane layout other than the above, an ill-conditioned closing, or a solid
-    larger than ``limit``: every piece is kept)."""
+    larger than ``limit``: every piece is kept).
+
+    Why it contains every clipped point: the clipping kernel's output vertices satisfy
+    its half-spaces up to its rounding (about 1e-15 of the coordinates), far below
+    ``slack``, so they lie in the slackened region ``R``. ``R`` lies in ``P & H`` for
+    each ordering ``H`` separately, hence in the intersection of their boxes (two
+    ordering planes together can meet inside ``P`` along a line whose points are not
+    in the hull of the single-plane points, so the two cuts are not combined). A
+    convex polytope cut by one half-space has as vertices its own vertices in the
+    half-space and the crossings of its edges with the plane; the pairs of corners
+    include every edge, and crossings of the other pairs lie inside ``P & H``, so
+    they do not enlarge the box. The widening cone sides let ``R`` reach past the
+    apex (up to where a width closes): ``z_f`` is taken there, with the rounding of
+    the widths and slopes bounded, and sets where the closing is ill-conditioned
+    (windows narrower than about 1e-6 of their distance) are not boxed."""
     corners = np.empty((8, 3))
     pts = np.empty((8 + 28, 3))
     val = np.empty(8)
@@ -310,10 +333,10 @@ def _beam_boxes(planes, nplanes, set_a, set_b, slack, pad, limit, out_box, out_s
             hi[:] = -np.inf
             for v in range(m):
                 for r in range(3):
-                    # x_real = A^T (x - b)
-                    x = (set_a[s, 0, r] * (pts[v, 0] - set_b[s, 0])
-                         + set_a[s, 1, r] * (pts[v, 1] - set_b[s, 1])
-                         + set_a[s, 2, r] * (pts[v, 2] - set_b[s, 2]))
+                    # x_real = A^-1 (x - b)
+                    x = (set_inv[s, r, 0] * (pts[v, 0] - set_b[s, 0])
+                         + set_inv[s, r, 1] * (pts[v, 1] - set_b[s, 1])
+                         + set_inv[s, r, 2] * (pts[v, 2] - set_b[s, 2]))
                     lo[r] = min(lo[r], x)
                     hi[r] = max(hi[r], x)
             for r in range(3):
@@ -402,7 +425,8 @@ def _select_pieces(set_box, set_state, own_lo, own_hi, piece_box, piece_face, or
                             f = piece_face[q]
                             if f == own_lo[s] or f == own_hi[s]:
                                 continue
-                            if (piece_box[q, 0] <= set_box[s, 3] and set_box[s, 0] <= piece_box[q, 3]
+                            if (piece_box[q, 0] <= set_box[s, 3]
+                                    and set_box[s, 0] <= piece_box[q, 3]
                                     and piece_box[q, 1] <= set_box[s, 4]
                                     and set_box[s, 1] <= piece_box[q, 4]
                                     and piece_box[q, 2] <= set_box[s, 5]
@@ -730,8 +754,10 @@ def _occluder_jobs(pieces: Pieces, planes: FloatArray, nplanes: IntArray, set_a:
         grid = _bucket_grid(piece_box)
         box = np.empty((n_s, 6))
         state = np.empty(n_s, dtype=np.int64)
+        # the inverse rather than A^T: face normals are unit only to their rounding
         use(_beam_boxes)(np.ascontiguousarray(planes), nplanes.astype(np.int64),
-                         np.ascontiguousarray(set_a), np.ascontiguousarray(set_b),
+                         np.ascontiguousarray(np.linalg.inv(set_a)),
+                         np.ascontiguousarray(set_b),
                          CULL_SLACK * scale, CULL_PAD * scale, CULL_LIMIT * scale, box, state)
         own_lo = own_lo.astype(np.int64)
         own_hi = own_hi.astype(np.int64)

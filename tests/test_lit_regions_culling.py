@@ -41,6 +41,8 @@ def _assert_same(groups):
         diff = shapely.area(shapely.symmetric_difference(off, on))
         assert np.all(diff <= 1e-9 * area + 1e-18), (diff.max(), area[np.argmax(diff)])
         assert np.array_equal(shapely.is_empty(off), shapely.is_empty(on))
+        # the same shadows in the same order: the same coordinates
+        assert np.all(shapely.equals_exact(off, on, tolerance=0.0) | shapely.is_empty(off))
 
 
 def test_street_canyon_lit_polygons_identical_with_fewer_jobs():
@@ -124,7 +126,7 @@ def test_culling_keeps_every_piece_that_survives_clipping():
     """Exhaustive: every (set, piece) job whose clipping leaves a polygon is selected."""
     rng = np.random.default_rng(7)
     scale, margin = 100.0, lr.MARGIN * 100.0
-    n_sets, n_q = 600, 1500
+    n_sets, n_q = (600, 1500) if kernels.ENABLED else (120, 300)      # Python: smaller
     apex, planes, nplanes, set_a, set_b, kind = _beams(rng, n_sets, margin)
     pieces = _random_pieces(rng, n_q)
     job_set = np.repeat(np.arange(n_sets), n_q)
@@ -139,7 +141,7 @@ def test_culling_keeps_every_piece_that_survives_clipping():
         selected[s, q] = True
     assert not np.any(survives & ~selected)
     for k in range(3):          # every kind of beam has pieces to keep
-        assert survives[kind == k].sum() >= 10
+        assert survives[kind == k].sum() >= (10 if kernels.ENABLED else 1)
     assert selected[kind > 0].mean() < 0.1                   # and it does cull
     assert stats["occluder_jobs"] == selected.sum()
     assert 0 < stats["occluder_sets_unboxed"] <= np.sum(kind == 0)
