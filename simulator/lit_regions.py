@@ -745,10 +745,9 @@ def _occluder_jobs(pieces: Pieces, planes: FloatArray, nplanes: IntArray, set_a:
     """
     n_s = len(own_lo)
     n_q = len(pieces.face)
-    per_face = np.diff(pieces.face_start)
-    n_lo = np.where(own_lo >= 0, per_face[np.maximum(own_lo, 0)], 0)
-    n_hi = np.where((own_hi >= 0) & (own_hi != own_lo), per_face[np.maximum(own_hi, 0)], 0)
-    unculled = n_q - n_lo - n_hi
+    per_face = np.append(np.diff(pieces.face_start), 0)          # [-1]: no face, 0
+    unculled = n_q - per_face[own_lo] - np.where(own_hi != own_lo, per_face[own_hi], 0)
+    cull = cull and n_q > 0
     if cull:
         piece_box = _piece_boxes(pieces)
         grid = _bucket_grid(piece_box)

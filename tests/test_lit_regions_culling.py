@@ -163,3 +163,15 @@ def test_culling_kernels_python_equals_compiled(monkeypatch):
     python = jobs()
     assert all(np.array_equal(a, b) for a, b in zip(compiled, python))
     assert len(compiled[0]) > 0
+
+
+def test_line_of_sight_without_pieces():
+    """No scene pieces: the LOS region is the whole map, with or without culling."""
+    empty = lr.Pieces(verts=np.zeros((0, 3, 3)), count=np.zeros(0, np.int64),
+                      face=np.zeros(0, np.int64), face_start=np.zeros(1, np.int64))
+    for cull in (False, True):
+        polys, degenerate = lr.lit_polygons(empty, np.zeros((0, 3)), np.zeros(0),
+                                            np.array([0.0, 0.0, 10.0]),
+                                            np.zeros((1, 0), np.int64), np.zeros((1, 0), np.uint8),
+                                            None, 1.5, (-5.0, -5.0, 5.0, 5.0), 10.0, cull=cull)
+        assert not degenerate[0] and shapely.area(polys[0]) == pytest.approx(100.0)
