@@ -196,10 +196,12 @@ def trace_rings(tunnel: Tunnel, tx: FloatArray, axis: FloatArray, rx: FloatArray
     # largest length step between neighbouring azimuths: the quadrature resolves the
     # ring at wavenumber k when k * step is below pi (ring_gain asks pi / 2)
     lr = tr["length"].reshape(f, n)
-    step = np.maximum(np.abs(np.roll(lr, 1, axis=1) - lr), np.abs(np.roll(lr, -1, axis=1) - lr))
+    step = np.maximum(np.abs(np.roll(lr, 1, axis=1) - lr),
+                      np.abs(np.roll(lr, -1, axis=1) - lr))
     return {"ok": ok, "length_step_m": step.reshape(-1), "family": fam, "order": order,
-            "surfaces": seq, "k_in": tr["k_in"], "normals": tr["normals"], "cos_inc": tr["cos_inc"], "d_launch": d0,
-            "d_arrival": d, "length_m": tr["length"], "psi_tt": psi_tt,
+            "surfaces": seq, "k_in": tr["k_in"], "normals": tr["normals"],
+            "cos_inc": tr["cos_inc"], "d_launch": d0, "d_arrival": d,
+            "length_m": tr["length"], "psi_tt": psi_tt,
             "weight": np.sin(theta) * np.sqrt(np.abs(det_d)), "maslov": mu}
 
 
@@ -227,7 +229,8 @@ def _reaches_before_next_wall(tunnel, tx, d0, order, seq, rx) -> np.ndarray:
 
 def ring_field(tunnel: Tunnel, rings: dict, n_families: int, n_azimuth: int,
                frequency_hz: float) -> np.ndarray:
-    """Uniform field of each family (F, 2, 2) [1], including ``exp(-j k L)``.
+    """Uniform field of each family (F, 2, 2) [1], including ``exp(-j k L)``; ``rings``
+    are the ring rays of :func:`trace_rings` (all valid: select whole families first).
 
     ``H_f = sum_i (1 / N) sqrt(2 pi k / |Psi_tt|) exp(-j pi sgn(Psi_tt) / 4)
     (lambda / 4 pi) M_i exp(j pi mu_i / 2) w_i exp(-j k L_i)`` over the ``N`` ring rays of
@@ -255,10 +258,12 @@ def ring_field(tunnel: Tunnel, rings: dict, n_families: int, n_azimuth: int,
 
 def ring_families(paths) -> dict:
     """Group the exact paths of a :class:`simulator.tunnel_paths.TunnelPaths` into
-    families: one receiver, one reflection sequence with at least one curved wall.
+    families: one receiver, one reflection sequence on curved walls only (a plane is not
+    rotationally symmetric about the axis, so a sequence with a planar reflection
+    cannot be followed by a complete ring of launch azimuths).
 
-    Returns ``path_family`` (P,) (-1 for paths with planar walls only or no
-    reflection), and per family ``rx`` (F,), ``seqs`` (F, K), ``orders`` (F,) and
+    Returns ``path_family`` (P,) (-1 for paths with a planar reflection or none), and
+    per family ``rx`` (F,), ``seqs`` (F, K), ``orders`` (F,) and
     ``theta0`` (F,), the mean polar angle of its paths' launch directions about the
     tunnel axis at the transmitter [rad]; ``axis`` (3,) that axis.
     """
@@ -269,10 +274,11 @@ def ring_families(paths) -> dict:
     curved = np.array([sf.kind not in ("plane", "facet") for sf in tunnel.surfaces])
     k = paths.surfaces.shape[1] if paths.surfaces.ndim == 2 else 0
     mask = np.arange(k)[None, :] < paths.order[:, None]
-    has_curved = np.any(mask & curved[np.where(mask, paths.surfaces, 0)], axis=1)
+    on_curved = curved[np.where(mask, paths.surfaces, 0)]
+    all_curved = np.all(on_curved | ~mask, axis=1) & (paths.order > 0)
     keys: dict[tuple, int] = {}
     fam = np.full(paths.num_paths, -1, dtype=np.int64)
-    for i in np.flatnonzero(has_curved):
+    for i in np.flatnonzero(all_curved):
         o = int(paths.order[i])
         fam[i] = keys.setdefault((int(paths.rx[i]),) + tuple(int(v) for v in paths.surfaces[i, :o]),
                                  len(keys))
@@ -320,7 +326,11 @@ def ring_gain(paths, frequency_hz: float, polarization: str = "V", n_azimuth: in
     complete = ok.copy()
     np.logical_and.at(ok, rays["family"], k * rays["length_step_m"] <= 0.5 * np.pi)
     kk = 0 if polarization == "V" else 1
-    u = ring_field(paths.tunnel, rays, nf, n_azimuth, frequency_hz)[:, kk, kk]
+    u = np.zeros(nf, dtype=np.complex128)
+    if ok.any():
+        sel = ok[rays["family"]]                   # whole families, family-major order
+        sub = {key: v[sel] for key, v in rays.items() if isinstance(v, np.ndarray)}
+        u[ok] = ring_field(paths.tunnel, sub, int(ok.sum()), n_azimuth, frequency_hz)[:, kk, kk]
     a = paths.coefficients(frequency_hz, polarization) * np.exp(-1j * k * paths.length_m)
     pf = fams["path_family"]
     keep = (pf < 0) | ~ok[np.maximum(pf, 0)]
