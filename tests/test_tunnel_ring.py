@@ -197,3 +197,35 @@ def test_ring_sum_of_scalar_walls_follows_the_scalar_mode_sum(te_walls):
     m = 20 * np.log10(np.abs(_l0_mode_sum(f, a, nu_te, d)))
     assert fit_db_per_100m(x, g) == pytest.approx(fit_db_per_100m(x, m), rel=0.05)
     assert np.max(np.abs(g - m)) < 1.5
+
+
+def test_ring_of_true_walls_is_the_mean_of_te_and_tm_rings(monkeypatch):
+    """Why rays miss EH11 in a circular tunnel: on the axis of an axial source each
+    meridional ray of a ring stays TE or TM over all its bounces (it meets opposite walls
+    at the same azimuth), so the ring field with true walls is the mean of the rings with
+    TE-only and TM-only walls, to O(theta^2) (orders 1-30 at 400-1000 m: median 0.2 %,
+    at most 2.2 % of the rings' size at the steepest, theta ~ 8 degrees): two series that
+    decay at the TE and TM rates, whereas EH11 loses the mean of the two per bounce."""
+    f, a = 9e8, 2.0
+    tun = _tunnel(a, 1100.0)
+    zc = tun.profile.axis_height
+    x = np.array([400.0, 700.0, 1000.0])
+    tx = np.array([2.0, 0.0, zc])
+    rx = np.stack([x, np.zeros_like(x), np.full_like(x, zc)], 1)
+    n = np.arange(1, 31)
+    frx = np.repeat(np.arange(x.size), n.size)
+    ford = np.tile(n, x.size)
+    seqs = np.where(np.arange(n.size)[None, :] < ford[:, None], 0, -1)
+    rays = trace_rings(tun, tx, AXIS, rx[frx], seqs, ford, np.arctan(2 * a * ford / x[frx]), 16)
+    u_true = ring_field(tun, rays, frx.size, 16, f)[:, 0, 0]
+    u = {}
+    for which in ("r_te", "r_tm"):
+        monkeypatch.setattr(tunnel_paths, "fresnel_coefficients",
+                            lambda eta, th, w=which: _Same(getattr(fresnel_coefficients(eta, th),
+                                                                   w)))
+        u[which] = ring_field(tun, rays, frx.size, 16, f)[:, 0, 0]
+    mean = 0.5 * (u["r_te"] + u["r_tm"])
+    scale = 0.5 * (np.abs(u["r_te"]) + np.abs(u["r_tm"]))
+    assert np.max(np.abs(u_true - mean) / scale) < 0.03
+    # and the two series do decay at different rates: TM-only falls far below TE-only
+    assert np.abs(u["r_tm"][-1]) < 1e-3 * np.abs(u["r_te"][-1])
