@@ -301,15 +301,18 @@ def ring_families(paths) -> dict:
 def ring_gain(paths, frequency_hz: float, polarization: str = "V", n_azimuth: int = 32,
               rings: tuple[dict, dict] | None = None) -> tuple[FloatArray, dict]:
     """Narrowband gain per receiver (M,) [1] with the families of curved-wall paths
-    replaced by their ring integrals (module docstring); paths with planar walls only,
-    and families whose ring is incomplete, did not converge or is not resolved by
-    ``n_azimuth`` azimuths at this frequency (``k * length_step_m > pi / 2``: fewer than
-    four azimuths per local period of the phase), keep
-    their GO terms.
+    replaced by their ring integrals (module docstring).
 
-    ``rings``: the ``(families, ring rays)`` of an earlier call, to re-run only the
-    physical stage at another frequency. Returns the gain and a dict with the families
-    (``families``), the ring rays (``rays``) and ``families_ring`` / ``families_go``.
+    Paths with a planar reflection, and families whose ring is incomplete, did not
+    converge or is not resolved by ``n_azimuth`` azimuths at ``frequency_hz`` [Hz]
+    (``k * length_step_m > pi / 2``: fewer than four azimuths per local period of the
+    phase), keep their GO terms. ``polarization``: "V" or "H" at both ends, as in
+    :meth:`simulator.tunnel_paths.TunnelPaths.coefficients`. ``rings``: the
+    ``(families, ring rays)`` of an earlier call with the same ``n_azimuth``, to re-run
+    only the physical stage at another frequency. Returns the gain and a dict with the
+    families (``families``), the ring rays (``rays``), ``families_ring``,
+    ``families_go`` and ``families_unresolved`` (complete rings kept as GO for want of
+    azimuths).
     """
     from physics.materials import SPEED_OF_LIGHT
 
