@@ -695,7 +695,8 @@ class CoverageSolver:
         s = _SHARED
         tree, tx = s["tree"], s["tx"]
         t0 = time.perf_counter()
-        cells, key, left, los_left = coverage_area.lit_cells(tree, tx, s["los"], grid)
+        cells, key, left, los_left = coverage_area.lit_cells(tree, tx, s["los"], grid, stats,
+                                                             self.workers)
         live = ~mask[cells.cell]
         cells = coverage_area.LitCells(cells.candidate[live], cells.cell[live],
                                        cells.fraction[live], cells.centroid[live],

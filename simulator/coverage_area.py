@@ -49,51 +49,79 @@ def scene_pieces(geometry) -> Pieces:
     return pieces
 
 
-def lit_cells(tree, tx: FloatArray, los: bool, grid) -> tuple[LitCells, IntArray, list, bool]:
-    """Lit cells of every candidate of ``tree`` that the lit-region method handles.
+CANDIDATES_PER_TASK = 4096
+"""Candidates whose lit regions one task computes (the unit of work of the workers)."""
+
+
+def lit_cells(tree, tx: FloatArray, los: bool, grid, stats: dict | None = None,
+              workers: int = 1) -> tuple[LitCells, IntArray, list, bool]:
+    """Lit cells of every candidate of ``tree`` that the lit-region method handles, in
+    tasks of :data:`CANDIDATES_PER_TASK` candidates (on ``workers`` forked processes).
 
     Returns the cells (``candidate`` holds candidate keys, -1 for the line of sight),
     then the keys per group left to the point method (list of (group, local indices)),
     and whether the line of sight is left to it."""
+    from simulator.coverage import _SHARED, _merge_stats, _run_tasks
+
+    units = [(-1, 0, 1)] if los else []
+    for g, (faces, _, images) in enumerate(tree.groups):
+        units += [(g, c0, min(len(faces), c0 + CANDIDATES_PER_TASK))
+                  for c0 in range(0, len(faces), CANDIDATES_PER_TASK)]
+    scene_pieces(tree.geometry)                 # built once, before any fork
+    _SHARED["lit_args"] = (tree, np.asarray(tx, np.float64), grid)
+    try:
+        results = _run_tasks(_lit_task, units, workers)
+    finally:
+        _SHARED.pop("lit_args", None)
+    left: dict[int, list[IntArray]] = {}
+    los_left = False
+    found, keys = [], []
+    for (g, c0, _), (cells, degenerate, st) in zip(units, results):
+        if stats is not None:
+            _merge_stats(stats, st)
+        if g < 0:
+            los_left = bool(len(degenerate))
+            keys.append(np.full(len(cells.cell), -1, np.int64))
+        else:
+            if len(degenerate):
+                left.setdefault(g, []).append(c0 + degenerate)
+            keys.append(tree.offsets[g] + c0 + cells.candidate)
+        found.append(cells)
+    cat = LitCells(*(np.concatenate([getattr(c, a) for c in found]) if found else
+                     np.zeros((0, 2) if a == "centroid" else 0,
+                              bool if a == "full" else float if a in ("fraction", "centroid")
+                              else np.int64)
+                     for a in ("candidate", "cell", "fraction", "centroid", "full")))
+    return (cat, np.concatenate(keys) if keys else np.zeros(0, np.int64),
+            [(g, np.concatenate(v)) for g, v in sorted(left.items())], los_left)
+
+
+def _lit_task(unit: tuple[int, int, int]) -> tuple[LitCells, IntArray, dict]:
+    """Lit cells of candidates ``c0:c1`` of group ``g`` (-1: the line of sight); a group
+    with diffractions is left whole to the point method (all reported degenerate)."""
+    from simulator.coverage import _SHARED
+
+    tree, tx, grid = _SHARED["lit_args"]
+    g, c0, c1 = unit
     geometry = tree.geometry
-    pieces = scene_pieces(geometry)
     h = float(grid.cell_m)
     ny, nx = grid.shape
     x0, y0 = grid.x[0] - h / 2, grid.y[0] - h / 2
     rect = (x0, y0, x0 + nx * h, y0 + ny * h)
-    z = float(grid.height_m)
-    found: list[LitCells] = []
-    keys: list[IntArray] = []
-    left: list[tuple[int, IntArray]] = []
-    los_left = False
-    if los:
-        polys, degenerate = lit_polygons(pieces, geometry.normal, geometry.offset, tx,
-                                         np.zeros((1, 0), np.int64), np.zeros((1, 0), np.uint8),
-                                         None, z, rect, geometry.scale)
-        los_left = bool(degenerate[0])
-        if not los_left:
-            cells = rasterise(polys, x0, y0, h, grid.shape)
-            found.append(cells)
-            keys.append(np.full(len(cells.cell), -1, np.int64))
-    offsets = tree.offsets
-    for g, (faces, types, images) in enumerate(tree.groups):
+    stats: dict = {}
+    if g < 0:
+        faces, types, images = np.zeros((1, 0), np.int64), np.zeros((1, 0), np.uint8), None
+    else:
+        faces, types, images = tree.groups[g]
         if images is None:                      # edge diffractions: point method
-            left.append((g, np.arange(len(faces))))
-            continue
-        polys, degenerate = lit_polygons(pieces, geometry.normal, geometry.offset, tx, faces,
-                                         types, images, z, rect, geometry.scale)
-        if degenerate.any():
-            left.append((g, np.flatnonzero(degenerate)))
-        cells = rasterise(polys, x0, y0, h, grid.shape)
-        found.append(cells)
-        keys.append(offsets[g] + cells.candidate)
-    if not found:
-        z0 = np.zeros(0, np.int64)
-        return LitCells(z0, z0, np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool)), z0, left, \
-            los_left
-    cat = LitCells(*(np.concatenate([getattr(c, a) for c in found])
-                     for a in ("candidate", "cell", "fraction", "centroid", "full")))
-    return cat, np.concatenate(keys), left, los_left
+            z0 = np.zeros(0, np.int64)
+            return (LitCells(z0, z0, np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool)),
+                    np.arange(c1 - c0), stats)
+        faces, types, images = faces[c0:c1], types[c0:c1], images[c0:c1]
+    polys, degenerate = lit_polygons(scene_pieces(geometry), geometry.normal, geometry.offset,
+                                     tx, faces, types, images, float(grid.height_m), rect,
+                                     geometry.scale, stats=stats)
+    return rasterise(polys, x0, y0, h, grid.shape), np.flatnonzero(degenerate), stats
 
 
 def path_powers(scene, tree, tx: FloatArray, key: IntArray, points: FloatArray,

@@ -46,6 +46,7 @@ compiled kernels (numba; the same source runs as Python when numba is absent, se
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,10 +133,12 @@ def _clip_project(verts, count, job_piece, job_set, set_a, set_b, set_planes, se
     """Unfold, clip and project pieces: job ``n`` maps piece ``job_piece[n]`` by
     ``x -> A x + b`` of set ``job_set[n]``, keeps the part with ``p . x > d`` for each of
     the set's planes ``(p, d)``, and projects it from the set's apex onto ``z = height``
-    into ``out[n]`` (2-D, ``out_count[n]`` vertices; 0 when nothing is left)."""
+    (2-D, ``out_count[n]`` vertices; 0 when fewer than 3 are left). The polygons left
+    are written to consecutive rows of ``out``, padded by repetition, in job order."""
     cap = out.shape[1]
     cur = np.empty((cap, 3))
     nxt = np.empty((cap, 3))
+    row = 0
     for n in range(job_piece.shape[0]):
         q = job_piece[n]
         s = job_set[n]
@@ -175,14 +178,17 @@ def _clip_project(verts, count, job_piece, job_set, set_a, set_b, set_planes, se
         ax = set_apex[s, 0]
         ay = set_apex[s, 1]
         az = set_apex[s, 2]
+        out_count[n] = m
+        if m == 0:
+            continue
         for v in range(m):
             t = (height - az) / (cur[v, 2] - az)
-            out[n, v, 0] = ax + t * (cur[v, 0] - ax)
-            out[n, v, 1] = ay + t * (cur[v, 1] - ay)
+            out[row, v, 0] = ax + t * (cur[v, 0] - ax)
+            out[row, v, 1] = ay + t * (cur[v, 1] - ay)
         for v in range(m, cap):
-            out[n, v, 0] = out[n, m - 1, 0] if m else 0.0
-            out[n, v, 1] = out[n, m - 1, 1] if m else 0.0
-        out_count[n] = m
+            out[row, v, 0] = out[row, m - 1, 0]
+            out[row, v, 1] = out[row, m - 1, 1]
+        row += 1
 
 
 @_jit
@@ -668,6 +674,8 @@ def _half_space(nn: FloatArray, dd: FloatArray, apex: FloatArray, beyond: bool,
 
 def _run_jobs(pieces: Pieces, job_piece, job_set, set_a, set_b, planes, nplanes, apex,
               height) -> tuple[FloatArray, IntArray]:
+    """Run :func:`_clip_project`: the projected polygons (rows for the jobs with
+    ``count >= 3``, in job order) and the vertex count per job."""
     cap = pieces.verts.shape[1] + MAX_PLANES
     out = np.empty((len(job_piece), cap, 2))
     cnt = np.zeros(len(job_piece), dtype=np.int64)
@@ -677,18 +685,18 @@ def _run_jobs(pieces: Pieces, job_piece, job_set, set_a, set_b, planes, nplanes,
                            np.ascontiguousarray(set_b), np.ascontiguousarray(planes),
                            nplanes.astype(np.int64), np.ascontiguousarray(apex), float(height),
                            out, cnt)
-    return out, cnt
+    return out[:np.count_nonzero(cnt >= 3)], cnt
 
 
 def _polygons(xy: FloatArray, cnt: IntArray, tiny: float):
-    """shapely polygons of the projected pieces with at least 3 vertices and area > tiny;
-    returns (geometries, index of each into ``xy``)."""
+    """shapely polygons of the projected pieces (``xy`` from :func:`_run_jobs`) with area
+    > tiny; returns (geometries, job index of each)."""
     import shapely
 
     keep = np.flatnonzero(cnt >= 3)
     if not len(keep):
         return np.empty(0, dtype=object), keep
-    geoms = shapely.polygons(xy[keep])
+    geoms = shapely.polygons(xy)
     ok = shapely.area(geoms) > tiny
     return geoms[ok], keep[ok]
 
@@ -847,6 +855,7 @@ def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: Flo
         return result, degenerate
     faces, types, apex = faces[live], types[live], apex[live]
     n_l = len(live)
+    clock = [time.perf_counter()]
     a, b = unfolding_maps(normal, offset, faces, types)
     nn, dd = _unfolded_planes(normal, offset, faces, a, b)
     full_rect = np.broadcast_to(np.asarray(rect, float), (n_l, 4))
@@ -895,6 +904,7 @@ def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: Flo
         return result, degenerate
     # Occluders: piece jobs per (candidate, segment), culled by the cone through the
     # window's bounding box.
+    clock.append(time.perf_counter())
     bounds = shapely.bounds(window[alive])
     cone = _cone_planes(apex[alive], bounds + np.array([-1, -1, 1, 1]) * margin, height,
                         margin)
@@ -923,23 +933,84 @@ def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: Flo
     f_pad = np.concatenate([np.full((n_a, 1), -1), faces[alive], np.full((n_a, 1), -1)], axis=1)
     own_lo = np.ascontiguousarray(f_pad[:, :-1]).reshape(-1)      # set c (j + 1) + s: f_s
     own_hi = np.ascontiguousarray(f_pad[:, 1:]).reshape(-1)       # and f_{s+1}
-    shadows_of = [[] for _ in range(n_a)]
+    found = []
     for job_set, job_piece in _occluder_jobs(pieces, planes, nplanes, set_a, set_b, own_lo,
                                              own_hi, scale, CULL if cull is None else cull,
                                              stats):
         xy, cnt = _run_jobs(pieces, job_piece, job_set, set_a, set_b, planes, nplanes,
                             set_apex, height)
-        geoms, idx = _polygons(xy, cnt, tiny)
-        owner = job_set[idx] // (j + 1)
-        hit = shapely.intersects(geoms, window[alive[owner]])
-        for g, o in zip(geoms[hit], owner[hit]):
-            shadows_of[o].append(g)
-    for i, sh in enumerate(shadows_of):
-        if sh:
-            w = window[alive[i]]
-            window[alive[i]] = shapely.difference(w, shapely.union_all(np.array(sh, dtype=object)))
+        found.append((xy, job_set[cnt >= 3] // (j + 1)))
+    clock.append(time.perf_counter())
+    if found:
+        xy = np.concatenate([f[0] for f in found])
+        owner = np.concatenate([f[1] for f in found])
+        window[alive] = _subtract_shadows(window[alive], xy, owner, bounds, tiny, stats)
     result[live] = window
+    clock.append(time.perf_counter())
+    if stats is not None:
+        for name, t0, t1 in zip(("windows_s", "occluder_clipping_s", "shadow_subtraction_s"),
+                                clock[:-1], clock[1:]):
+            stats[name] = stats.get(name, 0.0) + t1 - t0
     return result, degenerate
+
+
+SEQUENTIAL_ROUNDS = 1024
+"""Shadows subtracted one at a time (largest first) before the rest are merged."""
+
+
+def _subtract_shadows(lit: np.ndarray, xy: FloatArray, owner: IntArray, bounds: FloatArray,
+                      tiny: float, stats: dict | None) -> np.ndarray:
+    """``lit[c]`` minus the shadows (convex, vertices ``xy`` (M, cap, 2) padded by
+    repetition) of candidate ``owner``; ``bounds`` (C, 4) of ``lit``.
+
+    The shadows of each candidate are taken largest first and subtracted one at a time
+    for :data:`SEQUENTIAL_ROUNDS` rounds (vectorised over the candidates; a beam
+    blocked by a building is usually emptied by its largest shadows and stops there),
+    then the rest that still overlap the lit part's bounding box are merged and
+    subtracted at once."""
+    import shapely
+
+    x, y = xy[..., 0], xy[..., 1]
+    area = 0.5 * np.abs(np.einsum("ij,ij->i", x[:, :-1], y[:, 1:])
+                        - np.einsum("ij,ij->i", x[:, 1:], y[:, :-1])
+                        + x[:, -1] * y[:, 0] - x[:, 0] * y[:, -1])
+    box = np.stack([x.min(axis=1), y.min(axis=1), x.max(axis=1), y.max(axis=1)], axis=1)
+    b = bounds[owner]
+    ok = (area > tiny) & (box[:, 0] <= b[:, 2]) & (box[:, 2] >= b[:, 0]) & \
+        (box[:, 1] <= b[:, 3]) & (box[:, 3] >= b[:, 1])
+    idx = np.flatnonzero(ok)
+    idx = idx[np.lexsort((-area[idx], owner[idx]))]
+    own = owner[idx]
+    start = np.searchsorted(own, np.arange(len(lit) + 1))
+    ptr = start[:-1].copy()
+    end = start[1:]
+    lit = lit.copy()
+    if stats is not None:
+        stats["shadows"] = stats.get("shadows", 0) + len(idx)
+    for _ in range(SEQUENTIAL_ROUNDS):
+        act = np.flatnonzero(ptr < end)
+        if not len(act):
+            break
+        act = act[~shapely.is_empty(lit[act])]
+        if not len(act):
+            break
+        sh = idx[ptr[act]]
+        lb = shapely.bounds(lit[act])
+        ov = (box[sh, 0] <= lb[:, 2]) & (box[sh, 2] >= lb[:, 0]) & \
+             (box[sh, 1] <= lb[:, 3]) & (box[sh, 3] >= lb[:, 1])
+        if ov.any():
+            lit[act[ov]] = shapely.difference(lit[act[ov]], shapely.polygons(xy[sh[ov]]))
+        ptr[act] += 1
+    rest = np.flatnonzero(ptr < end)
+    rest = rest[~shapely.is_empty(lit[rest])]
+    for c in rest:
+        sh = idx[ptr[c]:end[c]]
+        lb = shapely.bounds(lit[c])
+        sh = sh[(box[sh, 0] <= lb[2]) & (box[sh, 2] >= lb[0]) & (box[sh, 1] <= lb[3])
+                & (box[sh, 3] >= lb[1])]
+        if len(sh):
+            lit[c] = shapely.difference(lit[c], shapely.union_all(shapely.polygons(xy[sh])))
+    return lit
 
 
 # ------------------------------------------------------------------ rasterisation

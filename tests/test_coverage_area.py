@@ -174,6 +174,7 @@ def test_workers_and_chunks_give_the_same_map(monkeypatch):
     one = CoverageSolver(max_num_reflections=2, cell_average="area", sub_samples=4)(
         scene, tx, F, grid)
     monkeypatch.setattr(coverage_area, "POINTS_PER_CHUNK", 500)
+    monkeypatch.setattr(coverage_area, "CANDIDATES_PER_TASK", 7)
     two = CoverageSolver(max_num_reflections=2, cell_average="area", sub_samples=4,
                          workers=2)(scene, tx, F, grid)
     np.testing.assert_allclose(two.path_gain_db, one.path_gain_db, rtol=1e-12)
