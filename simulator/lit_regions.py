@@ -133,9 +133,10 @@ def _clip_project(verts, count, job_piece, job_set, set_a, set_b, set_planes, se
     """Unfold, clip and project pieces: job ``n`` maps piece ``job_piece[n]`` by
     ``x -> A x + b`` of set ``job_set[n]``, keeps the part with ``p . x > d`` for each of
     the set's planes ``(p, d)``, and projects it from the set's apex onto ``z = height``
-    (2-D, ``out_count[n]`` vertices; 0 when fewer than 3 are left). The polygons left
-    are written to consecutive rows of ``out``, padded by repetition, in job order."""
-    cap = out.shape[1]
+    (2-D, ``out_count[n]`` vertices; 0 when fewer than 3 are left). The vertices of
+    the polygons left are written one after the other to the rows of ``out`` (M, 2),
+    in job order; returns how many rows were written."""
+    cap = verts.shape[1] + set_planes.shape[1] + 1
     cur = np.empty((cap, 3))
     nxt = np.empty((cap, 3))
     row = 0
@@ -179,16 +180,12 @@ def _clip_project(verts, count, job_piece, job_set, set_a, set_b, set_planes, se
         ay = set_apex[s, 1]
         az = set_apex[s, 2]
         out_count[n] = m
-        if m == 0:
-            continue
         for v in range(m):
             t = (height - az) / (cur[v, 2] - az)
-            out[row, v, 0] = ax + t * (cur[v, 0] - ax)
-            out[row, v, 1] = ay + t * (cur[v, 1] - ay)
-        for v in range(m, cap):
-            out[row, v, 0] = out[row, m - 1, 0]
-            out[row, v, 1] = out[row, m - 1, 1]
-        row += 1
+            out[row, 0] = ax + t * (cur[v, 0] - ax)
+            out[row, 1] = ay + t * (cur[v, 1] - ay)
+            row += 1
+    return row
 
 
 @_jit
@@ -674,31 +671,62 @@ def _half_space(nn: FloatArray, dd: FloatArray, apex: FloatArray, beyond: bool,
 
 def _run_jobs(pieces: Pieces, job_piece, job_set, set_a, set_b, planes, nplanes, apex,
               height) -> tuple[FloatArray, IntArray]:
-    """Run :func:`_clip_project`: the projected polygons (rows for the jobs with
-    ``count >= 3``, in job order) and the vertex count per job."""
-    cap = pieces.verts.shape[1] + MAX_PLANES
-    out = np.empty((len(job_piece), cap, 2))
+    """Run :func:`_clip_project`: the vertices (M, 2) of the projected polygons left (those
+    of the jobs with ``count >= 3``, one after the other in job order) and the vertex
+    count per job."""
     cnt = np.zeros(len(job_piece), dtype=np.int64)
-    if len(job_piece):
-        use(_clip_project)(pieces.verts, pieces.count, job_piece.astype(np.int64),
+    if not len(job_piece):
+        return np.zeros((0, 2)), cnt
+    bound = int(np.sum(pieces.count[job_piece] + nplanes[job_set]))
+    out = np.empty((bound, 2))          # an upper bound; only the rows written are touched
+    n = use(_clip_project)(pieces.verts, pieces.count, job_piece.astype(np.int64),
                            job_set.astype(np.int64), np.ascontiguousarray(set_a),
                            np.ascontiguousarray(set_b), np.ascontiguousarray(planes),
                            nplanes.astype(np.int64), np.ascontiguousarray(apex), float(height),
                            out, cnt)
-    return out[:np.count_nonzero(cnt >= 3)], cnt
+    return out[:n].copy(), cnt
+
+
+def _ragged_polygons(xy: FloatArray, start: IntArray, count: IntArray, ids: IntArray):
+    """shapely polygons of the rings ``xy[start[i]:start[i] + count[i]]`` for ``i`` in ids."""
+    import shapely
+
+    if not len(ids):
+        return np.empty(0, dtype=object)
+    n = count[ids]
+    first = np.repeat(start[ids] - np.concatenate([[0], np.cumsum(n)[:-1]]), n)
+    rows = first + np.arange(int(n.sum()))
+    rings = shapely.linearrings(xy[rows], indices=np.repeat(np.arange(len(ids)), n))
+    return shapely.polygons(rings)
+
+
+def _ring_area_box(xy: FloatArray, start: IntArray, count: IntArray
+                   ) -> tuple[FloatArray, FloatArray]:
+    """Areas (M,) and bounding boxes (M, 4) of the consecutive rings of ``xy``."""
+    if not len(count):
+        return np.zeros(0), np.zeros((0, 4))
+    x, y = xy[:, 0], xy[:, 1]
+    nxt = np.arange(len(xy)) + 1
+    last = start + count - 1
+    nxt[last] = start
+    cr = x * y[nxt] - x[nxt] * y
+    area = 0.5 * np.abs(np.add.reduceat(cr, start))
+    box = np.stack([np.minimum.reduceat(x, start), np.minimum.reduceat(y, start),
+                    np.maximum.reduceat(x, start), np.maximum.reduceat(y, start)], axis=1)
+    return area, box
 
 
 def _polygons(xy: FloatArray, cnt: IntArray, tiny: float):
-    """shapely polygons of the projected pieces (``xy`` from :func:`_run_jobs`) with area
-    > tiny; returns (geometries, job index of each)."""
-    import shapely
-
+    """shapely polygons of the projected pieces (``xy``, ``cnt`` from :func:`_run_jobs`)
+    with area > tiny; returns (geometries, job index of each)."""
     keep = np.flatnonzero(cnt >= 3)
     if not len(keep):
         return np.empty(0, dtype=object), keep
-    geoms = shapely.polygons(xy)
-    ok = shapely.area(geoms) > tiny
-    return geoms[ok], keep[ok]
+    n = cnt[keep]
+    start = np.concatenate([[0], np.cumsum(n)[:-1]])
+    area, _ = _ring_area_box(xy, start, n)
+    ok = np.flatnonzero(area > tiny)
+    return _ragged_polygons(xy, start, n, ok), keep[ok]
 
 
 # ------------------------------------------------------------------ occluder culling
@@ -939,12 +967,13 @@ def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: Flo
                                              stats):
         xy, cnt = _run_jobs(pieces, job_piece, job_set, set_a, set_b, planes, nplanes,
                             set_apex, height)
-        found.append((xy, job_set[cnt >= 3] // (j + 1)))
+        found.append((xy, cnt[cnt >= 3], job_set[cnt >= 3] // (j + 1)))
     clock.append(time.perf_counter())
     if found:
         xy = np.concatenate([f[0] for f in found])
-        owner = np.concatenate([f[1] for f in found])
-        window[alive] = _subtract_shadows(window[alive], xy, owner, bounds, tiny, stats)
+        count = np.concatenate([f[1] for f in found])
+        owner = np.concatenate([f[2] for f in found])
+        window[alive] = _subtract_shadows(window[alive], xy, count, owner, bounds, tiny, stats)
     result[live] = window
     clock.append(time.perf_counter())
     if stats is not None:
@@ -958,10 +987,10 @@ SEQUENTIAL_ROUNDS = 1024
 """Shadows subtracted one at a time (largest first) before the rest are merged."""
 
 
-def _subtract_shadows(lit: np.ndarray, xy: FloatArray, owner: IntArray, bounds: FloatArray,
-                      tiny: float, stats: dict | None) -> np.ndarray:
-    """``lit[c]`` minus the shadows (convex, vertices ``xy`` (M, cap, 2) padded by
-    repetition) of candidate ``owner``; ``bounds`` (C, 4) of ``lit``.
+def _subtract_shadows(lit: np.ndarray, xy: FloatArray, count: IntArray, owner: IntArray,
+                      bounds: FloatArray, tiny: float, stats: dict | None) -> np.ndarray:
+    """``lit[c]`` minus the shadows of candidate ``owner``: convex polygons of ``count``
+    vertices each, one after the other in ``xy``; ``bounds`` (C, 4) of ``lit``.
 
     The shadows of each candidate are taken largest first and subtracted one at a time
     for :data:`SEQUENTIAL_ROUNDS` rounds (vectorised over the candidates; a beam
@@ -970,20 +999,17 @@ def _subtract_shadows(lit: np.ndarray, xy: FloatArray, owner: IntArray, bounds: 
     subtracted at once."""
     import shapely
 
-    x, y = xy[..., 0], xy[..., 1]
-    area = 0.5 * np.abs(np.einsum("ij,ij->i", x[:, :-1], y[:, 1:])
-                        - np.einsum("ij,ij->i", x[:, 1:], y[:, :-1])
-                        + x[:, -1] * y[:, 0] - x[:, 0] * y[:, -1])
-    box = np.stack([x.min(axis=1), y.min(axis=1), x.max(axis=1), y.max(axis=1)], axis=1)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int64)
+    area, box = _ring_area_box(xy, start, count)
     b = bounds[owner]
     ok = (area > tiny) & (box[:, 0] <= b[:, 2]) & (box[:, 2] >= b[:, 0]) & \
         (box[:, 1] <= b[:, 3]) & (box[:, 3] >= b[:, 1])
     idx = np.flatnonzero(ok)
     idx = idx[np.lexsort((-area[idx], owner[idx]))]
     own = owner[idx]
-    start = np.searchsorted(own, np.arange(len(lit) + 1))
-    ptr = start[:-1].copy()
-    end = start[1:]
+    bounds_of = np.searchsorted(own, np.arange(len(lit) + 1))
+    ptr = bounds_of[:-1].copy()
+    end = bounds_of[1:]
     lit = lit.copy()
     if stats is not None:
         stats["shadows"] = stats.get("shadows", 0) + len(idx)
@@ -999,7 +1025,8 @@ def _subtract_shadows(lit: np.ndarray, xy: FloatArray, owner: IntArray, bounds: 
         ov = (box[sh, 0] <= lb[:, 2]) & (box[sh, 2] >= lb[:, 0]) & \
              (box[sh, 1] <= lb[:, 3]) & (box[sh, 3] >= lb[:, 1])
         if ov.any():
-            lit[act[ov]] = shapely.difference(lit[act[ov]], shapely.polygons(xy[sh[ov]]))
+            lit[act[ov]] = shapely.difference(lit[act[ov]],
+                                              _ragged_polygons(xy, start, count, sh[ov]))
         ptr[act] += 1
     rest = np.flatnonzero(ptr < end)
     rest = rest[~shapely.is_empty(lit[rest])]
@@ -1009,7 +1036,8 @@ def _subtract_shadows(lit: np.ndarray, xy: FloatArray, owner: IntArray, bounds: 
         sh = sh[(box[sh, 0] <= lb[2]) & (box[sh, 2] >= lb[0]) & (box[sh, 1] <= lb[3])
                 & (box[sh, 3] >= lb[1])]
         if len(sh):
-            lit[c] = shapely.difference(lit[c], shapely.union_all(shapely.polygons(xy[sh])))
+            lit[c] = shapely.difference(lit[c],
+                                        shapely.union_all(_ragged_polygons(xy, start, count, sh)))
     return lit
 
 
