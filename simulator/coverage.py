@@ -694,24 +694,13 @@ class CoverageSolver:
 
         s = _SHARED
         tree, tx = s["tree"], s["tx"]
-        t0 = time.perf_counter()
-        cells, key, left, los_left = coverage_area.lit_cells(tree, tx, s["los"], grid, stats,
-                                                             self.workers)
-        live = ~mask[cells.cell]
-        cells = coverage_area.LitCells(cells.candidate[live], cells.cell[live],
-                                       cells.fraction[live], cells.centroid[live],
-                                       cells.full[live])
-        key = key[live]
-        t1 = time.perf_counter()
-        value = coverage_area.cell_values(s["scene"], tree, tx, cells, key, grid,
-                                          s["frequency_hz"], s["surface_model"],
-                                          self.sub_samples, self.refine_db, stats, warnings,
-                                          self.workers)
-        stats["lit_regions_s"] = stats.get("lit_regions_s", 0.0) + t1 - t0
-        stats["area_field_s"] = stats.get("area_field_s", 0.0) + time.perf_counter() - t1
-        np.add.at(acc.power[t], cells.cell, value)
-        np.add.at(acc.counts[t], cells.cell, 1)
-        acc.strongest_update(t, cells.cell, value, key, tree)
+        parts, left, los_left = coverage_area.area_contributions(
+            s["scene"], tree, tx, s["los"], grid, mask, s["frequency_hz"], s["surface_model"],
+            self.sub_samples, self.refine_db, stats, warnings, self.workers)
+        for cells, key, value in parts:
+            np.add.at(acc.power[t], cells, value)
+            np.add.at(acc.counts[t], cells, 1)
+            acc.strongest_update(t, cells, value, key, tree)
         if not left and not los_left:
             return
         groups = tuple((tree.groups[g][0][idx], tree.groups[g][1][idx],

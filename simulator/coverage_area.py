@@ -23,6 +23,8 @@ same tree and the same accumulators.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import numpy.typing as npt
 
@@ -61,6 +63,32 @@ def lit_cells(tree, tx: FloatArray, los: bool, grid, stats: dict | None = None,
     Returns the cells (``candidate`` holds candidate keys, -1 for the line of sight),
     then the keys per group left to the point method (list of (group, local indices)),
     and whether the line of sight is left to it."""
+    parts, left, los_left = _tasks(tree, tx, los, grid, None, stats, workers)
+    cells = [p[0] for p in parts]
+    cat = LitCells(*(np.concatenate([getattr(c, a) for c in cells]) if cells else
+                     np.zeros((0, 2) if a == "centroid" else 0,
+                              bool if a == "full" else float if a in ("fraction", "centroid")
+                              else np.int64)
+                     for a in ("candidate", "cell", "fraction", "centroid", "full")))
+    keys = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, np.int64)
+    return cat, keys, left, los_left
+
+
+def area_contributions(scene, tree, tx: FloatArray, los: bool, grid, mask, frequency_hz: float,
+                       surface_model: str, k: int, refine_db: float, stats: dict,
+                       warnings: set, workers: int = 1):
+    """Per-(candidate, cell) area-averaged powers of the lit-region candidates, computed
+    task by task (lit regions, then the field, in the same task: memory follows the
+    task): ``(cell (N,), key (N,), value (N,))`` per task, the candidates left to the
+    point method per group and whether the line of sight is left to it."""
+    field = (scene, mask, frequency_hz, surface_model, k, refine_db)
+    parts, left, los_left = _tasks(tree, tx, los, grid, field, stats, workers)
+    for _, _, _, warn in parts:
+        warnings.update(warn)
+    return [p[:3] for p in parts], left, los_left
+
+
+def _tasks(tree, tx, los, grid, field, stats, workers):
     from simulator.coverage import _SHARED, _merge_stats, _run_tasks
 
     units = [(-1, 0, 1)] if los else []
@@ -68,40 +96,32 @@ def lit_cells(tree, tx: FloatArray, los: bool, grid, stats: dict | None = None,
         units += [(g, c0, min(len(faces), c0 + CANDIDATES_PER_TASK))
                   for c0 in range(0, len(faces), CANDIDATES_PER_TASK)]
     scene_pieces(tree.geometry)                 # built once, before any fork
-    _SHARED["lit_args"] = (tree, np.asarray(tx, np.float64), grid)
+    _SHARED["lit_args"] = (tree, np.asarray(tx, np.float64), grid, field)
     try:
         results = _run_tasks(_lit_task, units, workers)
     finally:
         _SHARED.pop("lit_args", None)
     left: dict[int, list[IntArray]] = {}
     los_left = False
-    found, keys = [], []
-    for (g, c0, _), (cells, degenerate, st) in zip(units, results):
+    parts = []
+    for (g, c0, _), (out, degenerate, st) in zip(units, results):
         if stats is not None:
             _merge_stats(stats, st)
         if g < 0:
             los_left = bool(len(degenerate))
-            keys.append(np.full(len(cells.cell), -1, np.int64))
-        else:
-            if len(degenerate):
-                left.setdefault(g, []).append(c0 + degenerate)
-            keys.append(tree.offsets[g] + c0 + cells.candidate)
-        found.append(cells)
-    cat = LitCells(*(np.concatenate([getattr(c, a) for c in found]) if found else
-                     np.zeros((0, 2) if a == "centroid" else 0,
-                              bool if a == "full" else float if a in ("fraction", "centroid")
-                              else np.int64)
-                     for a in ("candidate", "cell", "fraction", "centroid", "full")))
-    return (cat, np.concatenate(keys) if keys else np.zeros(0, np.int64),
-            [(g, np.concatenate(v)) for g, v in sorted(left.items())], los_left)
+        elif len(degenerate):
+            left.setdefault(g, []).append(c0 + degenerate)
+        parts.append(out)
+    return parts, [(g, np.concatenate(v)) for g, v in sorted(left.items())], los_left
 
 
-def _lit_task(unit: tuple[int, int, int]) -> tuple[LitCells, IntArray, dict]:
-    """Lit cells of candidates ``c0:c1`` of group ``g`` (-1: the line of sight); a group
+def _lit_task(unit: tuple[int, int, int]) -> tuple[tuple, IntArray, dict]:
+    """Candidates ``c0:c1`` of group ``g`` (-1: the line of sight): their lit cells and
+    keys, or, given the field arguments, their cells, keys, values and warnings; a group
     with diffractions is left whole to the point method (all reported degenerate)."""
     from simulator.coverage import _SHARED
 
-    tree, tx, grid = _SHARED["lit_args"]
+    tree, tx, grid, field = _SHARED["lit_args"]
     g, c0, c1 = unit
     geometry = tree.geometry
     h = float(grid.cell_m)
@@ -109,19 +129,37 @@ def _lit_task(unit: tuple[int, int, int]) -> tuple[LitCells, IntArray, dict]:
     x0, y0 = grid.x[0] - h / 2, grid.y[0] - h / 2
     rect = (x0, y0, x0 + nx * h, y0 + ny * h)
     stats: dict = {}
+    z0 = np.zeros(0, np.int64)
     if g < 0:
         faces, types, images = np.zeros((1, 0), np.int64), np.zeros((1, 0), np.uint8), None
+        offset = -1
     else:
         faces, types, images = tree.groups[g]
+        offset = tree.offsets[g] + c0
         if images is None:                      # edge diffractions: point method
-            z0 = np.zeros(0, np.int64)
-            return (LitCells(z0, z0, np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool)),
-                    np.arange(c1 - c0), stats)
+            empty = LitCells(z0, z0, np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool))
+            out = (z0, z0, np.zeros(0), set()) if field else (empty, z0)
+            return out, np.arange(c1 - c0), stats
         faces, types, images = faces[c0:c1], types[c0:c1], images[c0:c1]
+    t0 = time.perf_counter()
     polys, degenerate = lit_polygons(scene_pieces(geometry), geometry.normal, geometry.offset,
                                      tx, faces, types, images, float(grid.height_m), rect,
                                      geometry.scale, stats=stats)
-    return rasterise(polys, x0, y0, h, grid.shape), np.flatnonzero(degenerate), stats
+    cells = rasterise(polys, x0, y0, h, grid.shape)
+    key = np.full(len(cells.cell), -1, np.int64) if g < 0 else offset + cells.candidate
+    t1 = time.perf_counter()
+    stats["lit_regions_s"] = t1 - t0
+    if field is None:
+        return (cells, key), np.flatnonzero(degenerate), stats
+    scene, mask, frequency_hz, surface_model, k, refine_db = field
+    live = ~mask[cells.cell]
+    cells = LitCells(cells.candidate[live], cells.cell[live], cells.fraction[live],
+                     cells.centroid[live], cells.full[live])
+    warnings: set = set()
+    value = cell_values(scene, tree, tx, cells, key[live], grid, frequency_hz, surface_model,
+                        k, refine_db, stats, warnings)
+    stats["area_field_s"] = time.perf_counter() - t1
+    return (cells.cell, key[live], value, warnings), np.flatnonzero(degenerate), stats
 
 
 def path_powers(scene, tree, tx: FloatArray, key: IntArray, points: FloatArray,
