@@ -65,9 +65,9 @@ from tests.tunnel_reference import (_modal_factors, circular_mode_sum,  # noqa: 
 POLS = {"V": (0, np.array([0.0, 1.0])), "H": (1, np.array([1.0, 0.0]))}
 
 
-def _fold_pairs(p):
-    """(i, j) path pairs of one receiver and order with caustic counts c and c + 1,
-    nearest in launch direction."""
+def _caustic_pairs(p, closeness):
+    """(i, j) path pairs of one receiver and order with caustic counts c and c + 1, the
+    partner of each path the one maximising ``closeness(i, j)``."""
     out = []
     for r in range(p.receivers.shape[0]):
         for o in np.unique(p.order[p.rx == r]):
@@ -79,10 +79,15 @@ def _fold_pairs(p):
                 cand = [j for j in idx if j not in used and j != i
                         and p.caustics[j] == p.caustics[i] + 1]
                 if cand:
-                    j = max(cand, key=lambda j: p.d_launch[i] @ p.d_launch[j])
+                    j = max(cand, key=lambda j: closeness(i, j))
                     out.append((int(i), int(j)))
                     used |= {int(i), int(j)}
     return out
+
+
+def _fold_pairs(p):
+    """Pairs of a fold: nearest in launch direction."""
+    return _caustic_pairs(p, lambda i, j: p.d_launch[i] @ p.d_launch[j])
 
 
 def kl_gain(p, pol, f):
@@ -153,24 +158,9 @@ def _azimuth(d):
 
 
 def _axial_pairs(p):
-    """(near, far) path pairs of one receiver and order: caustic counts c and c + 1,
-    launch azimuths closest to opposite (the two sides of the axial caustic)."""
-    out = []
-    for r in range(p.receivers.shape[0]):
-        for o in np.unique(p.order[p.rx == r]):
-            idx = np.flatnonzero((p.rx == r) & (p.order == o))
-            used: set[int] = set()
-            for i in idx[np.argsort(p.caustics[idx], kind="stable")]:
-                if i in used:
-                    continue
-                cand = [j for j in idx if j not in used and j != i
-                        and p.caustics[j] == p.caustics[i] + 1]
-                if cand:
-                    j = max(cand, key=lambda j: abs(np.angle(np.exp(
-                        1j * (_azimuth(p.d_launch[i]) - _azimuth(p.d_launch[j]))))))
-                    out.append((int(i), int(j)))
-                    used |= {int(i), int(j)}
-    return out
+    """(near, far) pairs across the axial caustic: launch azimuths closest to opposite."""
+    return _caustic_pairs(p, lambda i, j: abs(np.angle(np.exp(
+        1j * (_azimuth(p.d_launch[i]) - _azimuth(p.d_launch[j]))))))
 
 
 def bessel_gain(p, pol, f):
