@@ -34,6 +34,9 @@ from simulator.lit_regions import LitCells, Pieces, lit_polygons, rasterise
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
+DEGENERATE_TOLERANCE = 1e-9
+"""Relative (to the scene size) segment length below which an evaluated path is
+degenerate (no field)."""
 POINTS_PER_CHUNK = 1 << 17
 """(candidate, point) path evaluations per physical-stage call (bounds memory)."""
 
@@ -225,10 +228,23 @@ def _chunk_powers(scene, tree, tx, k, pts, frequency_hz, surface_model, stats, w
             p, _ = plane_crossing(tree.geometry, faces[local, i], p, images[local, i + 1])
             verts[:, i] = p
         parts.append((sel, faces[local], types[local], verts, k[sel]))
-    geom, _ = _geometry(tx, pts, parts, stats)
-    a, warn = _field(scene, geom, tx, frequency_hz, surface_model)
-    warnings.update(warn)
-    out[np.concatenate(order)] = np.abs(a) ** 2
+    # Points on degenerate geometry (the path runs through the line where two of its faces
+    # meet: two vertices coincide) have no field; they are reported as NaN.
+    tol = DEGENERATE_TOLERANCE * tree.geometry.scale
+    good_parts = []
+    for sel, f, t, v, kk in parts:
+        poly = np.concatenate([np.broadcast_to(tx, (len(sel), 1, 3)), v, pts[sel][:, None]], 1)
+        ok = np.all(np.linalg.norm(np.diff(poly, axis=1), axis=2) > tol, axis=1)
+        ok &= np.all(np.isfinite(v.reshape(len(sel), -1)), axis=1)
+        out[sel[~ok]] = np.nan
+        good_parts.append((sel[ok], f[ok], t[ok], v[ok], kk[ok]))
+    if sum(len(g[0]) for g in good_parts):
+        geom, _ = _geometry(tx, pts, good_parts, stats)
+        a, warn = _field(scene, geom, tx, frequency_hz, surface_model)
+        warnings.update(warn)
+        out[np.concatenate([g[0] for g in good_parts])] = np.abs(a) ** 2
+    stats["area_degenerate_points"] = (stats.get("area_degenerate_points", 0)
+                                       + int(np.isnan(out).sum()))
     return out
 
 
@@ -245,9 +261,9 @@ def cell_values(scene, tree, tx: FloatArray, cells: LitCells, key: IntArray, gri
     part = np.flatnonzero(~cells.full)
     if len(part):
         pts = np.concatenate([cells.centroid[part], np.full((len(part), 1), z)], axis=1)
-        value[part] = cells.fraction[part] * path_powers(scene, tree, tx, key[part], pts,
-                                                         frequency_hz, surface_model, stats,
-                                                         warnings, workers)
+        p = path_powers(scene, tree, tx, key[part], pts, frequency_hz, surface_model, stats,
+                        warnings, workers)
+        value[part] = cells.fraction[part] * np.nan_to_num(p, nan=0.0)
     stats["cells_x_candidates_partial"] = stats.get("cells_x_candidates_partial", 0) + len(part)
     stats["cells_x_candidates_full"] = stats.get("cells_x_candidates_full", 0) + len(full)
     if not len(full):
@@ -262,8 +278,10 @@ def cell_values(scene, tree, tx: FloatArray, cells: LitCells, key: IntArray, gri
     p = path_powers(scene, tree, tx, u_key, pts, frequency_hz, surface_model, stats, warnings,
                     workers)
     p4 = p[inv.reshape(-1, 4)]
-    value[full] = p4.mean(axis=1)
-    steep = p4.max(axis=1) > p4.min(axis=1) * 10.0 ** (refine_db / 10.0)
+    # a corner on degenerate geometry is left out of its cells' means
+    value[full] = _nanmean_rows(p4)
+    steep = np.max(np.nan_to_num(p4, nan=0.0), axis=1) > \
+        np.min(np.where(np.isnan(p4), np.inf, p4), axis=1) * 10.0 ** (refine_db / 10.0)
     stats["cells_x_candidates_steep"] = (stats.get("cells_x_candidates_steep", 0)
                                          + int(steep.sum()))
     if k > 1 and steep.any():
@@ -271,5 +289,11 @@ def cell_values(scene, tree, tx: FloatArray, cells: LitCells, key: IntArray, gri
         sub = grid.cell_sub_points(cells.cell[rows], k)
         ps = path_powers(scene, tree, tx, np.repeat(key[rows], k * k), sub, frequency_hz,
                          surface_model, stats, warnings, workers)
-        value[rows] = ps.reshape(-1, k * k).mean(axis=1)
+        value[rows] = _nanmean_rows(ps.reshape(-1, k * k))
     return value
+
+
+def _nanmean_rows(p: FloatArray) -> FloatArray:
+    """Mean of each row over its non-NaN entries (0 for a row of NaN only)."""
+    n = np.sum(~np.isnan(p), axis=1)
+    return np.where(n > 0, np.nansum(p, axis=1) / np.maximum(n, 1), 0.0)

@@ -204,3 +204,24 @@ def test_transmission_footprint_is_the_shadow():
     assert set(area.path_types) == {"LOS", "T"}
     behind = area.strongest[0] == area.path_types.index("T")
     assert behind.sum() > 50
+
+
+def test_grid_on_the_walls_and_degenerate_corners():
+    """two_rooms with the grid over the scene's bounds (cell corners on the walls and on
+    the line where the partition meets a wall, where some paths degenerate: two vertices
+    coincide): no error, those corners are left out of their cells' means, and the map
+    agrees with adaptive k = 8 (measured 0.05 dB RMSE, max 0.4 dB)."""
+    from simulator.io import load_scene
+
+    scene = load_scene("two_rooms")
+    lo, hi = np.asarray(scene.bounds[0]), np.asarray(scene.bounds[1])
+    grid = plane_grid([lo[0], lo[1], hi[0], hi[1]], lo[2] + 1.0, 0.5)
+    tx = [[5.3, 2.2, 2.0]]
+    kw = dict(max_num_reflections=2, max_num_transmissions=1)
+    area = CoverageSolver(cell_average="area", sub_samples=4, **kw)(scene, tx, F, grid)
+    adaptive = CoverageSolver(cell_average="adaptive", sub_samples=8, **kw)(scene, tx, F, grid)
+    assert area.metadata["stats"]["area_degenerate_points"] >= 1
+    a, d = 10 ** (area.path_gain_db[0] / 10), 10 ** (adaptive.path_gain_db[0] / 10)
+    assert np.array_equal(a > 0, d > 0)
+    err = 10 * np.log10(d[a > 0] / a[a > 0])
+    assert np.sqrt(np.mean(err ** 2)) < 0.15
