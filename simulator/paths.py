@@ -304,7 +304,37 @@ def solve_pairs(geometry: FaceGeometry, caster, tx: FloatArray, rx: FloatArray, 
         alive = alive[~blocked]
         if not len(alive):
             return empty
+    alive = alive[_free_corners(caster, poly[alive], f_pad[alive], geometry.scale)]
     return cidx[alive], ridx[alive], poly[alive, 1:-1]
+
+
+CORNER_CHORD = 1e-6
+"""Half-length of the chord across each interaction point, relative to the scene size
+(see :func:`_free_corners`)."""
+
+
+def _free_corners(caster, poly: FloatArray, f_pad: IntArray, scale: float
+                  ) -> npt.NDArray[np.bool_]:
+    """Whether each path (polylines (P, j + 2, 3)) keeps clear of other faces at its
+    interaction points: the chord between the points a little before and after each
+    vertex must meet no face but the vertex's own. The segment tests leave out hits at
+    their ends, so without this a path could slip through the line where its face
+    meets another (a ground reflection exactly on a wall's foot enters the building)."""
+    ok = np.ones(len(poly), dtype=bool)
+    for s in range(1, poly.shape[1] - 1):
+        rows = np.flatnonzero(ok)
+        if not len(rows):
+            break
+        p = poly[rows, s]
+        u = poly[rows, s - 1] - p
+        w = poly[rows, s + 1] - p
+        lu = np.linalg.norm(u, axis=1)
+        lw = np.linalg.norm(w, axis=1)
+        half = np.minimum(CORNER_CHORD * scale, 0.25 * np.minimum(lu, lw))
+        a = p + (half / lu)[:, None] * u
+        b = p + (half / lw)[:, None] * w
+        ok[rows] = ~caster.occluded(a, b, f_pad[rows, s], f_pad[rows, s])
+    return ok
 
 
 def _backtrack_numpy(geometry: FaceGeometry, tx, rx, faces, types, images, cidx, ridx, tol):

@@ -199,7 +199,8 @@ def test_compiled_back_tracking_equals_numpy(monkeypatch):
     scene = street_scene()
     grid = plane_grid([-30.5, -30.5, 29.5, 29.5], 1.5, 2.5)
     tx = [[-20.0, -1.0, 6.0]]
-    solver = CoverageSolver(max_num_reflections=2, max_num_transmissions=1, max_depth=3)
+    # (two transmissions: a path through a closed block enters and leaves it)
+    solver = CoverageSolver(max_num_reflections=2, max_num_transmissions=2, max_depth=3)
     compiled = solver(scene, tx, F, grid)
     monkeypatch.setattr(image_kernels, "ENABLED", False)
     reference = solver(scene, tx, F, grid)

@@ -87,8 +87,8 @@ def test_street_area_map_matches_dense_points():
     averages) converge to the area map (measured 0.18 / 0.06 / 0.035 dB RMSE at k = 4 /
     8 / 12), and no cell the points reach is missed by the area map."""
     scene = street_scene()
-    # (offset so that no sub-sample row meets a ground reflection exactly on a wall's foot:
-    # the point method keeps such measure-zero grazing paths into the buildings)
+    # (offset so that no row of sub-samples runs exactly along a shadow or footprint
+    # boundary of this grid-aligned scene, which biases the point reference)
     grid = plane_grid([-30.537, -30.513, 29.463, 29.487], 1.5, 2.0)
     tx = [[-20.0, -1.0, 6.0]]
     area = CoverageSolver(max_num_reflections=2, cell_average="area", sub_samples=4)(

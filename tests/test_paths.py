@@ -405,3 +405,19 @@ def test_receiver_tiles_do_not_change_the_paths(layout):
         alone = solver(scene, [0, 0, 10], rx[r:r + 1], F)
         np.testing.assert_array_equal(ps.primitives[ps.of_rx(r)], alone.primitives)
         np.testing.assert_allclose(ps.a[ps.of_rx(r)], alone.a, rtol=1e-12)
+
+
+def test_no_path_slips_through_the_foot_of_a_wall():
+    """A receiver inside a closed block whose ground reflection point falls exactly on the
+    block's wall foot (the image method puts it on the line where the ground meets the
+    wall): the path would enter the block through that line; the chord test at the
+    interaction point blocks it. Without transmissions nothing reaches the inside."""
+    from tests.helpers import street_scene
+
+    scene = street_scene()
+    tx = np.array([-20.0, -1.0, 6.0])
+    inside = np.array([[-13.75, 13.75, 1.5], [-13.75, 13.583333333333334, 1.5]])
+    paths = PathSolver(max_num_reflections=2)(scene, tx, inside, 3.5e9)
+    assert paths.num_paths == 0
+    outside = PathSolver(max_num_reflections=2)(scene, tx, [[-16.25, 13.75, 1.5]], 3.5e9)
+    assert outside.num_paths > 0
