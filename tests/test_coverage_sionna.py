@@ -33,13 +33,13 @@ def sionna_radio_map(rt, name, tx, center, size, cell, depth, rays, diffraction=
     return np.array(rm.path_gain)[0], np.array(rm.cell_centers)
 
 
-def compare(rt, name, tx, center, size, cell, depth, rays, pruning):
+def compare(rt, name, tx, center, size, cell, depth, rays, pruning, mode="adaptive", k=4):
     ref, centres = sionna_radio_map(rt, name, tx, center, size, cell, depth, rays)
     grid = plane_grid([center[0] - size[0] / 2, center[1] - size[1] / 2,
                        center[0] + size[0] / 2, center[1] + size[1] / 2], center[2], cell)
     assert grid.shape == ref.shape
     assert np.allclose(grid.points[:, :2], centres.reshape(-1, 3)[:, :2], atol=1e-3)
-    cmap = CoverageSolver(max_num_reflections=depth, sub_samples=4, cell_average="adaptive",
+    cmap = CoverageSolver(max_num_reflections=depth, sub_samples=k, cell_average=mode,
                           mask_buildings=False, pruning=pruning)(
         load_scene(f"sionna:{name}"), [tx], F, grid)
     ours = np.where(np.isfinite(cmap.path_gain_db[0]), 10 ** (cmap.path_gain_db[0] / 10), 0.0)
@@ -56,6 +56,19 @@ def test_street_canyon_map_matches_sionna(sionna):
     print("street canyon depth 3 RMSE [dB]", rmse, both, differ)
     assert rmse < 1.0, rmse          # measured 0.6 (Sionna's 1e7-ray map has ~0.4 dB noise)
     assert both > 0.45 and differ < 0.02
+
+
+@pytest.mark.sionna
+def test_street_canyon_area_map_matches_sionna(sionna):
+    """Exact area averaging (lit regions) at depth 3 against Sionna's 1e7-ray map: 0.39 dB
+    measured, which is Sionna's own noise at 1e7 rays (0.38 dB against its 1e8-ray map,
+    where the area map is at 0.21 dB; validation/README.md)."""
+    rmse, both, differ = compare(sionna, "simple_street_canyon", [0.0, 0.0, 10.0],
+                                 [0.0, 0.0, 1.5], [180.0, 120.0], 2.0, 3, 1e7, "auto",
+                                 mode="area", k=1)
+    print("street canyon depth 3 area RMSE [dB]", rmse, both, differ)
+    assert rmse < 0.5, rmse
+    assert both > 0.45 and differ < 0.01
 
 
 @pytest.mark.sionna
