@@ -90,14 +90,20 @@ def _fold_pairs(p):
     return _caustic_pairs(p, lambda i, j: p.d_launch[i] @ p.d_launch[j])
 
 
-def kl_gain(p, pol, f):
+def _go_terms(p, pol, f):
+    """Wavenumber, the uncapped GO amplitudes without the caustic phase (b) and the
+    engine's GO phasors (field) of every path, for polarisation ``pol`` at ``f``."""
     lam = SPEED_OF_LIGHT / f
     k = 2 * np.pi / lam
     kk = POLS[pol][0]
     a = p.jones(f)[:, kk, kk]
     det_eff = np.maximum(np.abs(p.tube_det), lam * p.length_m)
     b = a * np.sqrt(det_eff / np.abs(p.tube_det)) * np.exp(-0.5j * np.pi * p.caustics)
-    field = a * np.exp(-1j * k * p.length_m)
+    return k, b, a * np.exp(-1j * k * p.length_m)
+
+
+def kl_gain(p, pol, f):
+    k, b, field = _go_terms(p, pol, f)
     pairs = _fold_pairs(p)
     for i, j in pairs:
         if p.length_m[j] <= p.length_m[i]:
@@ -166,13 +172,7 @@ def _axial_pairs(p):
 def bessel_gain(p, pol, f):
     """GO pairs across the axial caustic replaced by their uniform Bessel form
     (:func:`simulator.tunnel_ring.bessel_pair`), other paths GO."""
-    lam = SPEED_OF_LIGHT / f
-    k = 2 * np.pi / lam
-    kk = POLS[pol][0]
-    a = p.jones(f)[:, kk, kk]
-    det_eff = np.maximum(np.abs(p.tube_det), lam * p.length_m)
-    b = a * np.sqrt(det_eff / np.abs(p.tube_det)) * np.exp(-0.5j * np.pi * p.caustics)
-    field = a * np.exp(-1j * k * p.length_m)
+    k, b, field = _go_terms(p, pol, f)
     pairs = _axial_pairs(p)
     for i, j in pairs:
         field[i] = bessel_pair(b[i], b[j], p.length_m[i], p.length_m[j], int(p.caustics[i]), k)
