@@ -19,6 +19,12 @@ diffractions and candidates whose source image lies on the grid plane (their ray
 inside it; e.g. vertical-wall reflections with the transmitter at the grid height) go
 through the adaptive point method (:meth:`CoverageSolver._adaptive_layer`), with the
 same tree and the same accumulators.
+
+The work is split into tasks of :data:`CANDIDATES_PER_TASK` candidates (lit regions,
+cells and field in one task, on the forked workers when there are several), so memory
+follows the task. An evaluation point where a path degenerates (two of its vertices
+coincide: a grid corner on the line where two of its faces meet) has no field and is
+left out of its cell's mean (``stats["area_degenerate_points"]``).
 """
 
 from __future__ import annotations
