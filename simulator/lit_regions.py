@@ -703,17 +703,38 @@ def _ragged_polygons(xy: FloatArray, start: IntArray, count: IntArray, ids: IntA
 def _ring_area_box(xy: FloatArray, start: IntArray, count: IntArray
                    ) -> tuple[FloatArray, FloatArray]:
     """Areas (M,) and bounding boxes (M, 4) of the consecutive rings of ``xy``."""
-    if not len(count):
-        return np.zeros(0), np.zeros((0, 4))
-    x, y = xy[:, 0], xy[:, 1]
-    nxt = np.arange(len(xy)) + 1
-    last = start + count - 1
-    nxt[last] = start
-    cr = x * y[nxt] - x[nxt] * y
-    area = 0.5 * np.abs(np.add.reduceat(cr, start))
-    box = np.stack([np.minimum.reduceat(x, start), np.minimum.reduceat(y, start),
-                    np.maximum.reduceat(x, start), np.maximum.reduceat(y, start)], axis=1)
+    area = np.zeros(len(count))
+    box = np.zeros((len(count), 4))
+    if len(count):
+        use(_area_box)(np.ascontiguousarray(xy), np.ascontiguousarray(start, np.int64),
+                       np.ascontiguousarray(count, np.int64), area, box)
     return area, box
+
+
+@_jit
+def _area_box(xy, start, count, area, box):
+    """Kernel of :func:`_ring_area_box` (shoelace; min/max)."""
+    for r in range(count.shape[0]):
+        a = start[r]
+        m = count[r]
+        acc = 0.0
+        x0 = xy[a, 0]
+        y0 = xy[a, 1]
+        x1 = x0
+        y1 = y0
+        for v in range(m):
+            p = a + v
+            q = a + (v + 1) % m
+            acc += xy[p, 0] * xy[q, 1] - xy[q, 0] * xy[p, 1]
+            x0 = min(x0, xy[p, 0])
+            y0 = min(y0, xy[p, 1])
+            x1 = max(x1, xy[p, 0])
+            y1 = max(y1, xy[p, 1])
+        area[r] = 0.5 * abs(acc)
+        box[r, 0] = x0
+        box[r, 1] = y0
+        box[r, 2] = x1
+        box[r, 3] = y1
 
 
 def _polygons(xy: FloatArray, cnt: IntArray, tiny: float):
