@@ -266,7 +266,8 @@ class RootVisibleBeam(BeamPruned):
     def generate(self, geometry: FaceGeometry, source: FloatArray, *args, **kwargs):
         from visibility.graph import visible_from_point
 
-        seen = visible_from_point(self._vis, np.asarray(source, dtype=np.float64))
+        seen = visible_from_point(self._vis, np.asarray(source, dtype=np.float64),
+                                  wedges=kwargs.get("max_num_diffractions", 0) > 0)
         self._first = seen.nodes            # faces and wedges (node ids, wedges after faces)
         return super().generate(geometry, source, *args, **kwargs)
 

@@ -207,3 +207,18 @@ def test_compiled_back_tracking_equals_numpy(monkeypatch):
     np.testing.assert_array_equal(compiled.path_gain_db, reference.path_gain_db)
     np.testing.assert_array_equal(compiled.num_paths, reference.num_paths)
     assert any("T" in t for t in compiled.path_types)   # transmissions were exercised
+
+
+def test_face_only_root_visibility_equals_the_faces_of_the_full_one():
+    """Without diffractions the tree's root needs the faces the transmitter sees, not the
+    wedges (whose point-edge proofs dominate on large scenes): same faces either way."""
+    from visibility.exact import VisibilityScene
+    from visibility.graph import visible_from_point
+
+    scene = street_scene()
+    vs = VisibilityScene(scene)
+    for p in ([-20.0, -1.0, 6.0], [3.0, 20.0, 1.5], [10.0, -10.0, 11.0]):
+        full = visible_from_point(vs, p)
+        faces = visible_from_point(vs, p, wedges=False)
+        np.testing.assert_array_equal(faces.nodes, full.nodes[full.nodes < vs.num_faces])
+        assert len(full.nodes) > len(faces.nodes)

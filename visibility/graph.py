@@ -655,11 +655,14 @@ class PointVisibility:
         return self.nodes[self.nodes < num_faces]
 
 
-def visible_from_point(vs: VisibilityScene, point: npt.ArrayLike, samples: int = 12) -> PointVisibility:
+def visible_from_point(vs: VisibilityScene, point: npt.ArrayLike, samples: int = 12,
+                       wedges: bool = True) -> PointVisibility:
     """The faces and wedges that ``point`` (3,) [m] sees (exact, see :mod:`visibility.exact`).
 
     Vectorised sampling first (rays to stored node samples), then the exact
-    point-to-node test for the nodes without a sampled witness.
+    point-to-node test for the nodes without a sampled witness. ``wedges=False``
+    decides the faces only (for paths without diffraction; the wedges' point-edge
+    proofs are most of the cost in large scenes).
     """
     p = np.asarray(point, dtype=np.float64).reshape(3)
     F, W = vs.num_faces, vs.num_wedges
@@ -676,7 +679,7 @@ def visible_from_point(vs: VisibilityScene, point: npt.ArrayLike, samples: int =
         rel = p - vs.wedges.start
         in_free = (np.einsum("ij,ij->i", rel, vs.wedges.n0) > vs.tol) | (
             np.einsum("ij,ij->i", rel, vs.wedges.nn) > vs.tol)
-        candidate[F:] = in_free
+        candidate[F:] = in_free & wedges
     nodes = np.flatnonzero(candidate)
     S = node_samples(vs, samples)[nodes]                      # (m, k, 3)
     starts = np.broadcast_to(p, S.shape).reshape(-1, 3)
