@@ -18,7 +18,10 @@ validation/out/coverage_etoile_area.npz.
 Measured (2-core machine, load average ~1, 2026-12-12 19:08; numba kernels; 594
 depth-1 and 112,362 depth-2 candidates; 8,526 convex pieces from 5,425 faces)::
 
-    candidate tree (first call, tree_s)                135.4 s
+    candidate tree (first call, tree_s)                135.4 s (29.5 s since the
+                                                       root visibility skips the wedges
+                                                       without diffraction; first call
+                                                       45.6 s, rerun 19:40)
     first call, total                                  148.8 s
     tree reused, 1 process: total / lit regions       12.55 s / 12.32 s
         windows / occluder clipping / shadow subtraction   0.95 / 3.99 / 7.26 s
