@@ -530,8 +530,8 @@ class CoverageSolver:
         part's centroid. No receiver ray is cast and no footprint is missed; candidates
         with diffractions, and those whose source image lies on the grid plane, go
         through the adaptive method. ``"adaptive"`` (plane grids, incoherent sums):
-        every candidate is solved at the cell *corners*; a cell where it reaches all four corners gets the
-        mean of the four corner powers (trapezoidal rule), a cell where it reaches one to
+        every candidate is solved at the cell *corners*; a cell where it reaches all four
+        corners gets the mean of the four corner powers (trapezoidal rule), a cell where it reaches one to
         three corners (a shadow or footprint boundary crosses it), and its neighbours
         where it reaches no corner, is refined with that candidate alone at the k x k
         sub-sample points: the fraction of points reached times the power of the path to

@@ -100,7 +100,8 @@ class Pieces:
             else:
                 for t in range(nt):
                     a = geometry.tri_a[f, t]
-                    polys.append(np.stack([a, a + geometry.tri_e1[f, t], a + geometry.tri_e2[f, t]]))
+                    polys.append(np.stack([a, a + geometry.tri_e1[f, t],
+                                           a + geometry.tri_e2[f, t]]))
                     faces.append(f)
         v = max((len(p) for p in polys), default=3)
         verts = np.zeros((len(polys), v, 3))
