@@ -16,6 +16,12 @@ F = 3.5e9
 LAM = SPEED_OF_LIGHT / F
 
 
+def _rmse_db(x, y):
+    """RMSE [dB] of two linear maps over the cells where both have signal."""
+    both = (x > 0) & (y > 0)
+    return float(np.sqrt(np.mean((10 * np.log10(x[both] / y[both])) ** 2)))
+
+
 def _quad_scene(corners, material="itu_metal"):
     v, t = quad_mesh(np.array(corners, float))
     return build_scene("quad", [MeshObject("q", v, t, get_material(material))])
@@ -75,9 +81,8 @@ def test_point_sub_sampling_converges_to_the_area_map():
     for k in (4, 16):
         pts = CoverageSolver(max_num_reflections=0, sub_samples=k)(scene, tx, F, grid)
         p = 10 ** (pts.path_gain_db[0] / 10)
-        both = (a > 0) & (p > 0)
         assert np.array_equal(a > 0, p > 0) or k == 4
-        errs.append(np.sqrt(np.mean((10 * np.log10(p[both] / a[both])) ** 2)))
+        errs.append(_rmse_db(p, a))
     assert errs[1] < errs[0] / 3
     assert errs[1] < 0.05
 
@@ -98,8 +103,7 @@ def test_street_area_map_matches_dense_points():
     for k in (4, 12):
         dense = CoverageSolver(max_num_reflections=2, sub_samples=k)(scene, tx, F, grid)
         d = 10 ** (dense.path_gain_db[0] / 10)
-        both = (a > 0) & (d > 0)
-        errs.append(np.sqrt(np.mean((10 * np.log10(d[both] / a[both])) ** 2)))
+        errs.append(_rmse_db(d, a))
         assert np.sum((d > 0) & ~(a > 0)) == 0          # no footprint missed
         np.testing.assert_array_equal(area.mask, dense.mask)
     assert errs[1] < 0.08
@@ -137,8 +141,7 @@ def test_ground_and_block_with_two_transmitters():
         scene, txs, F, grid)
     np.testing.assert_array_equal(area.mask, dense.mask)
     a, d = 10 ** (area.path_gain_db / 10), 10 ** (dense.path_gain_db / 10)
-    both = (a > 0) & (d > 0)
-    assert np.sqrt(np.mean((10 * np.log10(d[both] / a[both])) ** 2)) < 0.2
+    assert _rmse_db(d, a) < 0.2
     assert np.all(np.isinf(area.path_gain_db[:, area.mask]))
     live = ~area.mask
     assert np.array_equal(area.best_server[live], np.argmax(area.path_gain_db[:, live], axis=0))
@@ -223,5 +226,4 @@ def test_grid_on_the_walls_and_degenerate_corners():
     assert area.metadata["stats"]["area_degenerate_points"] >= 1
     a, d = 10 ** (area.path_gain_db[0] / 10), 10 ** (adaptive.path_gain_db[0] / 10)
     assert np.array_equal(a > 0, d > 0)
-    err = 10 * np.log10(d[a > 0] / a[a > 0])
-    assert np.sqrt(np.mean(err ** 2)) < 0.15
+    assert _rmse_db(d, a) < 0.15

@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.special import jn_zeros, jv
 
 import simulator.tunnel_paths as tunnel_paths
 from physics.materials import SPEED_OF_LIGHT, ConstantMaterial
 from physics.multilayer import fresnel_coefficients
 from simulator.tunnel import TunnelSolver
 from simulator.tunnel_ring import bessel_pair, ring_families, ring_field, trace_rings
-from tests.tunnel_reference import fit_db_per_100m
+from tests.tunnel_reference import fit_db_per_100m, l0_mode_sum
 from visibility.tunnel_geometry import CircularProfile, StraightSection, build_tunnel
 
 ROCK = ConstantMaterial(name="rock", relative_permittivity=5.0, conductivity_s_per_m=0.01)
@@ -154,18 +153,21 @@ def test_ring_reproduces_go_outside_the_caustic_zone():
     assert g[0] == pytest.approx(p.received_gain(f, "V")[0], rel=1e-9)
 
 
-def _l0_mode_sum(f, a, nu, x):
-    lam = SPEED_OF_LIGHT / f
-    k = 2 * np.pi / lam
-    tot = np.zeros(x.size, complex)
-    for u in jn_zeros(0, 60):
-        if u > 0.9 * k * a:
-            break
-        beta = np.sqrt(k**2 - (u / a) ** 2)
-        alpha = (u / (2 * np.pi)) ** 2 * lam**2 / a**3
-        tot += lam * np.exp(-1j * beta * x - alpha * nu * x) / \
-            (2 * beta * np.pi * a**2 * jv(1, u) ** 2)
-    return tot
+def _axial_rings(a, x, orders, n_azimuth):
+    """Rings of reflection orders 1..``orders`` from a source on the axis of a 1100 m
+    circular tunnel of radius ``a`` to receivers on the axis at ``x`` [m]: the tunnel,
+    the source, the receiver of each ring and the traced rings."""
+    tun = _tunnel(a, 1100.0)
+    zc = tun.profile.axis_height
+    tx = np.array([2.0, 0.0, zc])
+    rx = np.stack([x, np.zeros_like(x), np.full_like(x, zc)], 1)
+    n = np.arange(1, orders + 1)
+    frx = np.repeat(np.arange(x.size), n.size)
+    ford = np.tile(n, x.size)
+    seqs = np.where(np.arange(n.size)[None, :] < ford[:, None], 0, -1)
+    rays = trace_rings(tun, tx, AXIS, rx[frx], seqs, ford, np.arctan(2 * a * ford / x[frx]),
+                       n_azimuth)
+    return tun, tx, frx, rays
 
 
 def test_ring_sum_of_scalar_walls_follows_the_scalar_mode_sum(te_walls):
@@ -177,16 +179,8 @@ def test_ring_sum_of_scalar_walls_follows_the_scalar_mode_sum(te_walls):
     walls the same sum decays at 0.96 instead of the EH11 2.64: ray theory keeps TE and
     TM apart (see validation/README.md, Tunnels)."""
     f, a = 9e8, 2.0
-    tun = _tunnel(a, 1100.0)
-    zc = tun.profile.axis_height
     x = np.linspace(400.0, 1000.0, 13)
-    tx = np.array([2.0, 0.0, zc])
-    rx = np.stack([x, np.zeros_like(x), np.full_like(x, zc)], 1)
-    n = np.arange(1, 41)
-    frx = np.repeat(np.arange(x.size), n.size)
-    ford = np.tile(n, x.size)
-    seqs = np.where(np.arange(n.size)[None, :] < ford[:, None], 0, -1)
-    rays = trace_rings(tun, tx, AXIS, rx[frx], seqs, ford, np.arctan(2 * a * ford / x[frx]), 32)
+    tun, tx, frx, rays = _axial_rings(a, x, 40, 32)
     assert rays["ok"].all()
     lam = SPEED_OF_LIGHT / f
     d = x - tx[0]
@@ -194,7 +188,7 @@ def test_ring_sum_of_scalar_walls_follows_the_scalar_mode_sum(te_walls):
     np.add.at(tot, frx, ring_field(tun, rays, frx.size, 32, f)[:, 0, 0])
     nu_te = (1 / np.sqrt(ROCK.eta(f) - 1)).real
     g = 20 * np.log10(np.abs(tot))
-    m = 20 * np.log10(np.abs(_l0_mode_sum(f, a, nu_te, d)))
+    m = 20 * np.log10(np.abs(l0_mode_sum(f, a, nu_te, d)))
     assert fit_db_per_100m(x, g) == pytest.approx(fit_db_per_100m(x, m), rel=0.05)
     assert np.max(np.abs(g - m)) < 1.5
 
@@ -207,16 +201,8 @@ def test_ring_of_true_walls_is_the_mean_of_te_and_tm_rings(monkeypatch):
     at most 2.2 % of the rings' size at the steepest, theta ~ 8 degrees): two series that
     decay at the TE and TM rates, whereas EH11 loses the mean of the two per bounce."""
     f, a = 9e8, 2.0
-    tun = _tunnel(a, 1100.0)
-    zc = tun.profile.axis_height
     x = np.array([400.0, 700.0, 1000.0])
-    tx = np.array([2.0, 0.0, zc])
-    rx = np.stack([x, np.zeros_like(x), np.full_like(x, zc)], 1)
-    n = np.arange(1, 31)
-    frx = np.repeat(np.arange(x.size), n.size)
-    ford = np.tile(n, x.size)
-    seqs = np.where(np.arange(n.size)[None, :] < ford[:, None], 0, -1)
-    rays = trace_rings(tun, tx, AXIS, rx[frx], seqs, ford, np.arctan(2 * a * ford / x[frx]), 16)
+    tun, tx, frx, rays = _axial_rings(a, x, 30, 16)
     u_true = ring_field(tun, rays, frx.size, 16, f)[:, 0, 0]
     u = {}
     for which in ("r_te", "r_tm"):

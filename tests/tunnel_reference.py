@@ -239,3 +239,20 @@ def rectangular_mode_sum(frequency_hz, width, height, eta_side, eta_fc, tx, rx, 
                 np.sin(ky * (rx[:, 1] + width / 2)) * np.sin(kz * rx[:, 2])
             total += lam * c * np.exp(-1j * beta * x - alpha * x) / (2 * beta * width * height / 4)
     return total
+
+
+def l0_mode_sum(f: float, a: float, nu: float, x: np.ndarray) -> np.ndarray:
+    """Axis field of an on-axis source in a circular guide of radius ``a`` [m] at ``f``
+    [Hz], distances ``x`` [m]: the l = 0 (EH1m) terms of the mode sum with wall factor
+    ``nu`` (Re(1/sqrt(K-1)) for TE walls, Re(K/sqrt(K-1)) TM, their mean EH)."""
+    lam = SPEED_OF_LIGHT / f
+    k = 2 * np.pi / lam
+    tot = np.zeros(x.size, complex)
+    for u in jn_zeros(0, 60):
+        if u > 0.9 * k * a:
+            break
+        beta = np.sqrt(k**2 - (u / a) ** 2)
+        al = (u / (2 * np.pi)) ** 2 * lam**2 / a**3
+        norm = np.pi * a**2 * jv(1, u) ** 2
+        tot += lam * np.exp(-1j * beta * x - al * nu * x) / (2 * beta * norm)
+    return tot

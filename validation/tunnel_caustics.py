@@ -47,7 +47,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.special import airy, jn_zeros, jv
+from scipy.special import airy
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -60,7 +60,7 @@ from simulator.tunnel_rays import _trace_free, hammersley_directions  # noqa: E4
 from simulator.tunnel_ring import bessel_pair, ring_field, ring_gain, trace_rings  # noqa: E402
 from tests.test_tunnel_modal import ROCK, _circular_case  # noqa: E402
 from tests.tunnel_reference import (_modal_factors, circular_mode_sum,  # noqa: E402
-                                    fit_db_per_100m, marcatili_db_per_m)
+                                    fit_db_per_100m, l0_mode_sum, marcatili_db_per_m)
 
 POLS = {"V": (0, np.array([0.0, 1.0])), "H": (1, np.array([1.0, 0.0]))}
 
@@ -200,22 +200,6 @@ class _ScalarWalls:
 
     def __exit__(self, *exc):
         tunnel_paths.fresnel_coefficients = fresnel_coefficients
-
-
-def l0_mode_sum(f, a, nu, x):
-    """Axis field of an on-axis source: the l = 0 (EH1m) terms of the mode sum with wall
-    factor ``nu`` (Re(1/sqrt(K-1)) for TE walls, Re(K/sqrt(K-1)) TM, their mean EH)."""
-    lam = SPEED_OF_LIGHT / f
-    k = 2 * np.pi / lam
-    tot = np.zeros(x.size, complex)
-    for u in jn_zeros(0, 60):
-        if u > 0.9 * k * a:
-            break
-        beta = np.sqrt(k**2 - (u / a) ** 2)
-        al = (u / (2 * np.pi)) ** 2 * lam**2 / a**3
-        norm = np.pi * a**2 * jv(1, u) ** 2
-        tot += lam * np.exp(-1j * beta * x - al * nu * x) / (2 * beta * norm)
-    return tot
 
 
 def scalar_diagnostic(f, orders=40, n_azimuth=32):
