@@ -18,15 +18,16 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from starlette.concurrency import run_in_threadpool
 
-from api import jobs as job_kinds
-from api.models import (ErrorBody, JobAccepted, JobStatus, MaterialInfo, SceneByName, SceneInfo)
-from api.scenes import UPLOAD_FORMATS, load_upload, resolve_reference
-from api.settings import Settings
-from api.store import JobStore
-from api.workers import WorkerPool
-from physics.materials import ITU_MATERIALS, ITU_P2040_REVISION
-from simulator.errors import SceneError
-from simulator.io import load_scene
+from raypath.api import jobs as job_kinds
+from raypath.api.models import (ErrorBody, JobAccepted, JobStatus, MaterialInfo, SceneByName,
+                                SceneInfo)
+from raypath.api.scenes import UPLOAD_FORMATS, load_upload, resolve_reference
+from raypath.api.settings import Settings
+from raypath.api.store import JobStore
+from raypath.api.workers import WorkerPool
+from raypath.physics.materials import ITU_MATERIALS, ITU_P2040_REVISION
+from raypath.simulator.errors import SceneError
+from raypath.simulator.io.scenes import load_scene
 
 
 class ApiError(Exception):
@@ -83,7 +84,7 @@ def create_app(settings: Settings) -> FastAPI:
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     def index() -> HTMLResponse:
-        page = importlib.resources.files("api").joinpath("static/index.html").read_text()
+        page = importlib.resources.files("raypath.api").joinpath("static/index.html").read_text()
         return HTMLResponse(page)
 
     @app.get("/v1/materials", dependencies=v1, responses=errors,
@@ -159,7 +160,7 @@ def create_app(settings: Settings) -> FastAPI:
     @app.get("/v1/scenes", dependencies=v1, responses=errors,
              summary="Shipped scene names and registered scenes")
     def list_scenes() -> dict[str, Any]:
-        from simulator.io import shipped_scenes
+        from raypath.simulator.io.scenes import shipped_scenes
         return {"shipped": shipped_scenes(), "registered": store.list_scenes()}
 
     @app.get("/v1/scenes/{scene_id}", dependencies=v1, responses=errors,
@@ -176,7 +177,7 @@ def create_app(settings: Settings) -> FastAPI:
         stored = store.get_scene(scene_id)
         if stored is None:
             raise ApiError(404, f"no scene with id {scene_id!r}")
-        from simulator.io.coverage_io import footprint_polygons
+        from raypath.simulator.io.coverage_io import footprint_polygons
 
         scene = load_scene(resolve_reference(scene_id, stored))
         polys = footprint_polygons(scene, scene.bounds[0, 2] + 1e-6 * scene.scale)
@@ -230,7 +231,7 @@ def create_app(settings: Settings) -> FastAPI:
                    "scene_load": entry["load"]}
         if len(req.receivers) > settings.sync_max_receivers:
             return JSONResponse(submit("paths", request).model_dump(), status_code=202)
-        from simulator.io.paths_io import pathset_to_json
+        from raypath.simulator.io.paths_io import pathset_to_json
 
         try:
             paths = await run_in_threadpool(job_kinds.compute_paths, request)

@@ -1,7 +1,7 @@
 """Job kinds of the service: request models, checks against the limits, and runners.
 
 A runner is ``runner(request: dict, out_dir: Path, progress: Callable[[float], None])
--> dict of timings [s]``; it runs in a job process (:mod:`api.workers`), writes its
+-> dict of timings [s]``; it runs in a job process (:mod:`raypath.api.workers`), writes its
 result files atomically into ``out_dir`` (``result.json``, and ``result.npz`` /
 ``result.png`` where the kind has them) and raises :class:`JobInputError` for input
 that can only be checked once the scene is loaded.
@@ -111,11 +111,11 @@ def check_inside(name: str, point, bounds_m: list[list[float]], ApiError) -> Non
 
 
 def run_coverage(request: dict[str, Any], out_dir: Path, progress) -> dict[str, float]:
-    from simulator.coverage import CoverageSolver, plane_grid
-    from simulator.errors import RaypathError
-    from simulator.io import load_scene
-    from simulator.io.coverage_io import coverage_npz_bytes, coverage_png_bytes, summary
-    from simulator.io.files import write_atomic
+    from raypath.simulator.coverage.solver import CoverageSolver, plane_grid
+    from raypath.simulator.errors import RaypathError
+    from raypath.simulator.io.scenes import load_scene
+    from raypath.simulator.io.coverage_io import coverage_npz_bytes, coverage_png_bytes, summary
+    from raypath.simulator.io.files import write_atomic
 
     t0 = time.perf_counter()
     try:
@@ -177,9 +177,9 @@ def check_paths(req: PathsRequest, settings, bounds_m: list[list[float]], ApiErr
 
 def compute_paths(request: dict[str, Any]):
     """The PathSet of a checked paths request (raises JobInputError on bad geometry)."""
-    from simulator.errors import RaypathError
-    from simulator.io import load_scene
-    from simulator.paths import PathSolver
+    from raypath.simulator.errors import RaypathError
+    from raypath.simulator.io.scenes import load_scene
+    from raypath.simulator.paths.solver import PathSolver
 
     try:
         scene = load_scene(request["scene_load"])
@@ -197,8 +197,8 @@ def compute_paths(request: dict[str, Any]):
 def run_paths(request: dict[str, Any], out_dir: Path, progress) -> dict[str, float]:
     import io
 
-    from simulator.io.files import write_atomic
-    from simulator.io.paths_io import pathset_to_json, write_paths_npz
+    from raypath.simulator.io.files import write_atomic
+    from raypath.simulator.io.paths_io import pathset_to_json, write_paths_npz
 
     t0 = time.perf_counter()
     paths = compute_paths(request)
@@ -252,11 +252,12 @@ def check_optical(req: OpticalIrRequest, settings, bounds_m, ApiError) -> dict:
 
 
 def run_optical_ir(request: dict[str, Any], out_dir: Path, progress) -> dict[str, float]:
-    from simulator.io import load_scene
-    from simulator.io.files import write_atomic
-    from simulator.io.optical_io import h_npz_bytes, plot_png_bytes, summary
-    from simulator.optical import (OpticalError, impulse_response, make_grid, parse_receiver,
-                                   parse_source, prepare, scene_devices)
+    from raypath.simulator.io.scenes import load_scene
+    from raypath.simulator.io.files import write_atomic
+    from raypath.simulator.io.optical_io import h_npz_bytes, plot_png_bytes, summary
+    from raypath.simulator.optical.solver import (OpticalError, impulse_response, make_grid,
+                                                  parse_receiver, parse_source, prepare,
+                                                  scene_devices)
 
     t0 = time.perf_counter()
     try:

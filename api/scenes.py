@@ -11,11 +11,11 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from simulator.errors import SceneError
-from simulator.io import load_scene, shipped_scenes
-from simulator.io.scene_file import SCENE_FILE_SUFFIXES, read_description
-from simulator.io.meshes import MESH_SUFFIXES
-from simulator.scene import Scene
+from raypath.simulator.errors import SceneError
+from raypath.simulator.io.scenes import load_scene, shipped_scenes
+from raypath.simulator.io.scene_file import SCENE_FILE_SUFFIXES, read_description
+from raypath.simulator.io.meshes import MESH_SUFFIXES
+from raypath.simulator.scene.model import Scene
 
 UPLOAD_FORMATS = tuple(s.lstrip(".") for s in MESH_SUFFIXES + SCENE_FILE_SUFFIXES + (".xml",)
                        if s not in (".xml", ".gltf"))

@@ -16,7 +16,7 @@ import time
 import traceback
 from pathlib import Path
 
-from api.store import JobStore
+from raypath.api.store import JobStore
 
 _PR_SET_PDEATHSIG = 1
 
@@ -33,7 +33,7 @@ def _die_with_parent() -> None:
 def run_job(data_dir: str, job_id: str) -> None:
     """Entry point of a job process: run the job's kind and record the outcome."""
     _die_with_parent()
-    from api.jobs import RUNNERS, JobInputError
+    from raypath.api.jobs import RUNNERS, JobInputError
 
     store = JobStore(Path(data_dir))
     job = store.get(job_id)
@@ -68,8 +68,8 @@ class WorkerPool:
         self.workers = max(1, int(workers))
         self._ctx = multiprocessing.get_context("forkserver")
         # imported once in the fork server, so each job process starts warm
-        self._ctx.set_forkserver_preload(["api.jobs", "simulator.io", "simulator.coverage", "simulator.optical",
-                                          "simulator.io.coverage_io", "api.plotting"])
+        self._ctx.set_forkserver_preload(["raypath.api.jobs", "raypath.simulator.io.scenes", "raypath.simulator.coverage.solver", "raypath.simulator.optical.solver",
+                                          "raypath.simulator.io.coverage_io", "raypath.api.plotting"])
         self._procs: dict[str, multiprocessing.process.BaseProcess] = {}
         self._lock = threading.Lock()
         self._wake = threading.Event()

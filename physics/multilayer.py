@@ -74,7 +74,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from physics.materials import SPEED_OF_LIGHT, LayerStack, Material, SurfaceMaterial
+from raypath.physics.materials import SPEED_OF_LIGHT, LayerStack, Material, SurfaceMaterial
 
 __all__ = [
     "SlabCoefficients",
@@ -518,7 +518,7 @@ def _material_layers(material: SurfaceMaterial) -> tuple[list[Material], np.ndar
         return [m for m, _ in material.layers], material.thicknesses_m
     if isinstance(material, Material):
         return [material], np.array([material.thickness_m], dtype=np.float64)
-    raise TypeError(f"expected a physics.materials.Material or LayerStack, "
+    raise TypeError(f"expected a raypath.physics.materials.Material or LayerStack, "
                     f"got {type(material).__name__}")
 
 

@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from physics.antennas import spherical_unit_vectors, theta_phi
+from raypath.physics.antennas import spherical_unit_vectors, theta_phi
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]

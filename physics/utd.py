@@ -764,7 +764,7 @@ def fresnel_half_space(cos_theta: ArrayLike, eta: ArrayLike) -> tuple[ComplexArr
         Cosine of the angle of incidence from the face normal [1], in ``[0, 1]``.
     eta : array_like
         Complex relative permittivity of the face material [1]
-        (:meth:`physics.materials.Material.eta`).
+        (:meth:`raypath.physics.materials.Material.eta`).
 
     Returns
     -------

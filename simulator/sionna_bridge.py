@@ -52,7 +52,7 @@ SIONNA_PATTERNS = {"iso": "iso", "dipole": "dipole", "hw_dipole": "hw_dipole",
 def sionna_scene(rt, name: str, frequency_hz: float, tx_antenna=None, rx_antenna=None):
     """A shipped Sionna scene with single-element arrays (default iso/V at both ends).
 
-    ``tx_antenna``/``rx_antenna`` are :class:`physics.antennas.Antenna` with a
+    ``tx_antenna``/``rx_antenna`` are :class:`raypath.physics.antennas.Antenna` with a
     registered pattern and polarisation "V" or "H" (Sionna's single-slant names).
     """
     scene = rt.load_scene(getattr(rt.scene, name), merge_shapes=False)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from physics.materials import get_material
-from simulator.scene import MeshObject, build_scene
-from simulator.shapes import box_mesh
+from raypath.physics.materials import get_material
+from raypath.simulator.scene.model import MeshObject, build_scene
+from raypath.simulator.scene.shapes import box_mesh
 
 
 def grid_plane(n: int, size: float = 1.0, z: float = 0.0):

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from physics.antennas import (PATTERNS, Antenna, TablePattern, rotation_matrix, theta_phi,
-                              world_field_vector)
-from physics.polarization import interface_operator, jones_matrix, spherical_basis
+from raypath.physics.antennas import (PATTERNS, Antenna, TablePattern, rotation_matrix, theta_phi,
+                                      world_field_vector)
+from raypath.physics.polarization import interface_operator, jones_matrix, spherical_basis
 
 
 def _directivity_integral(name):

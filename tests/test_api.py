@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from simulator.shapes import box_mesh
+from raypath.simulator.scene.shapes import box_mesh
 from tests.api_server import Server
 
 
@@ -229,8 +229,8 @@ def test_hundred_concurrent_requests_with_a_small_queue(tmp_path):
 
 
 def test_paths_small_request_is_synchronous_and_matches_the_solver(client):
-    from simulator.io import load_scene
-    from simulator.paths import PathSolver
+    from raypath.simulator.io.scenes import load_scene
+    from raypath.simulator.paths.solver import PathSolver
 
     body = {"scene": "street_canyon", "tx": [-60.0, 0.0, 8.0],
             "receivers": [[40.0, 2.0, 1.5], [-20.0, -3.0, 1.5]], "frequency_hz": 3.5e9,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from simulator.cli import app
+from raypath.cli.app import app
 
 runner = CliRunner()
 

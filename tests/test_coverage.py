@@ -3,11 +3,12 @@
 import numpy as np
 import pytest
 
-from physics.materials import SPEED_OF_LIGHT, get_material
-from physics.multilayer import sionna_slab_coefficients
-from simulator.coverage import CoverageSolver, inside_closed_bodies, plane_grid, point_grid
-from simulator.scene import MeshObject, build_scene
-from simulator.shapes import box_mesh, quad_mesh
+from raypath.physics.materials import SPEED_OF_LIGHT, get_material
+from raypath.physics.multilayer import sionna_slab_coefficients
+from raypath.simulator.coverage.solver import (CoverageSolver, inside_closed_bodies, plane_grid,
+                                               point_grid)
+from raypath.simulator.scene.model import MeshObject, build_scene
+from raypath.simulator.scene.shapes import box_mesh, quad_mesh
 from tests.helpers import street_scene
 
 F = 3.5e9
@@ -120,7 +121,7 @@ def test_cell_average_of_sub_samples():
 
 
 def test_bad_grids():
-    from simulator.errors import RaypathError
+    from raypath.simulator.errors import RaypathError
     with pytest.raises(RaypathError):
         plane_grid([0, 0, -1, 1], 1.5, 1.0)
     with pytest.raises(RaypathError):
@@ -153,7 +154,7 @@ def test_adaptive_cell_average_matches_dense_sub_sampling():
 
 
 def test_path_tree_is_reused_and_workers_give_the_same_map():
-    from simulator import coverage
+    from raypath.simulator.coverage import solver as coverage
 
     scene = street_scene()
     grid = plane_grid([-30.5, -30.5, 29.5, 29.5], 1.5, 2.0)
@@ -192,7 +193,7 @@ def test_pruning_modes_give_the_same_map():
 
 
 def test_compiled_back_tracking_equals_numpy(monkeypatch):
-    from simulator import image_kernels
+    from raypath.simulator.paths import image_kernels
 
     if not image_kernels.ENABLED:
         pytest.skip("numba not installed")
@@ -212,8 +213,8 @@ def test_compiled_back_tracking_equals_numpy(monkeypatch):
 def test_face_only_root_visibility_equals_the_faces_of_the_full_one():
     """Without diffractions the tree's root needs the faces the transmitter sees, not the
     wedges (whose point-edge proofs dominate on large scenes): same faces either way."""
-    from visibility.exact import VisibilityScene
-    from visibility.graph import visible_from_point
+    from raypath.visibility.exact import VisibilityScene
+    from raypath.visibility.graph import visible_from_point
 
     scene = street_scene()
     vs = VisibilityScene(scene)

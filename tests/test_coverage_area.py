@@ -4,12 +4,13 @@ geometry, convergence of point sub-sampling to the area map, the point-method fa
 import numpy as np
 import pytest
 
-import visibility.kernels as kernels
-from physics.materials import SPEED_OF_LIGHT, get_material
-from simulator import coverage_area
-from simulator.coverage import CoverageSolver, path_tree, plane_grid, resolve_pruning
-from simulator.scene import MeshObject, build_scene
-from simulator.shapes import box_mesh, quad_mesh
+import raypath.visibility.kernels as kernels
+from raypath.physics.materials import SPEED_OF_LIGHT, get_material
+from raypath.simulator.coverage import area as coverage_area
+from raypath.simulator.coverage.solver import (CoverageSolver, path_tree, plane_grid,
+                                               resolve_pruning)
+from raypath.simulator.scene.model import MeshObject, build_scene
+from raypath.simulator.scene.shapes import box_mesh, quad_mesh
 from tests.helpers import street_scene
 
 F = 3.5e9
@@ -160,8 +161,8 @@ def test_compiled_kernels_equal_python(monkeypatch):
 
 
 def test_area_mode_errors():
-    from simulator.coverage import point_grid
-    from simulator.errors import RaypathError
+    from raypath.simulator.coverage.solver import point_grid
+    from raypath.simulator.errors import RaypathError
 
     with pytest.raises(RaypathError, match="coherent"):
         CoverageSolver(cell_average="area", coherent=True)
@@ -214,7 +215,7 @@ def test_grid_on_the_walls_and_degenerate_corners():
     the line where the partition meets a wall, where some paths degenerate: two vertices
     coincide): no error, those corners are left out of their cells' means, and the map
     agrees with adaptive k = 8 (measured 0.05 dB RMSE, max 0.4 dB)."""
-    from simulator.io import load_scene
+    from raypath.simulator.io.scenes import load_scene
 
     scene = load_scene("two_rooms")
     lo, hi = np.asarray(scene.bounds[0]), np.asarray(scene.bounds[1])

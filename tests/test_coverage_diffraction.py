@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from scipy.special import fresnel
 
-from physics.materials import SPEED_OF_LIGHT, get_material
-from simulator.coverage import CoverageSolver, plane_grid
-from simulator.paths import PathSolver
-from simulator.scene import MeshObject, build_scene
-from simulator.shapes import quad_mesh
+from raypath.physics.materials import SPEED_OF_LIGHT, get_material
+from raypath.simulator.coverage.solver import CoverageSolver, plane_grid
+from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.scene.model import MeshObject, build_scene
+from raypath.simulator.scene.shapes import quad_mesh
 from tests.helpers import street_scene
 
 F = 3.5e9
@@ -151,8 +151,8 @@ def test_adaptive_with_diffraction_matches_dense_sub_sampling():
 def test_receiver_screen_is_lossless(orders):
     """The receiver-side Keller-cone screen keeps every diffracted path: the same path set,
     bit for bit, as the unscreened solve over every (candidate, receiver) pair."""
-    from simulator import diffraction
-    from simulator.candidates import FaceGeometry, get_generator
+    from raypath.simulator.paths import diffraction
+    from raypath.simulator.paths.candidates import FaceGeometry, get_generator
 
     scene = street_scene()
     r, d = orders
@@ -193,7 +193,7 @@ def test_cli_coverage_with_diffraction(tmp_path):
 
     from typer.testing import CliRunner
 
-    from simulator.cli import app
+    from raypath.cli.app import app
 
     result = CliRunner().invoke(app, [
         "coverage", "street_canyon", "--tx", "-60,0,8", "--frequency", "3.5e9", "--cell", "8",
@@ -214,9 +214,9 @@ def test_cli_coverage_with_diffraction(tmp_path):
 def test_api_coverage_request_with_diffraction(tmp_path):
     import json
 
-    from api.jobs import CoverageRequest, check_coverage, run_coverage
-    from api.settings import Settings
-    from simulator.io import load_scene
+    from raypath.api.jobs import CoverageRequest, check_coverage, run_coverage
+    from raypath.api.settings import Settings
+    from raypath.simulator.io.scenes import load_scene
 
     class ApiError(Exception):
         def __init__(self, status, message):

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulator.coverage import CoverageSolver, plane_grid
-from simulator.io import load_scene
+from raypath.simulator.coverage.solver import CoverageSolver, plane_grid
+from raypath.simulator.io.scenes import load_scene
 
 F = 3.5e9
 

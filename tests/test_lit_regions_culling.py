@@ -1,4 +1,4 @@
-"""Lossless occluder culling of the lit regions (:mod:`simulator.lit_regions`): the lit
+"""Lossless occluder culling of the lit regions (:mod:`raypath.simulator.coverage.lit_regions`): the lit
 polygons with and without the beam-box prefilter agree, with fewer clipping jobs; no
 piece whose clipping leaves something is culled, even for needle-thin beams; the
 Python and compiled culling kernels select the same pieces."""
@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 import shapely
 
-import visibility.kernels as kernels
-from simulator import lit_regions as lr
-from simulator.coverage import CoverageSolver, path_tree
-from simulator.coverage_area import scene_pieces
-from simulator.io import load_scene
-from simulator.scene import MeshObject, build_scene
-from simulator.shapes import box_mesh
-from physics.materials import get_material
+import raypath.visibility.kernels as kernels
+from raypath.simulator.coverage import lit_regions as lr
+from raypath.simulator.coverage.solver import CoverageSolver, path_tree
+from raypath.simulator.coverage.area import scene_pieces
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.scene.model import MeshObject, build_scene
+from raypath.simulator.scene.shapes import box_mesh
+from raypath.physics.materials import get_material
 
 
 def _lit_both(scene, tx, height, rect, **orders):

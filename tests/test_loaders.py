@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from simulator.errors import SceneError
-from simulator.io import load_scene, resolve_scene, shipped_scenes, sionna_scene_dir
-from simulator.shapes import box_mesh
+from raypath.simulator.errors import SceneError
+from raypath.simulator.io.scenes import load_scene, resolve_scene, shipped_scenes, sionna_scene_dir
+from raypath.simulator.scene.shapes import box_mesh
 
 SIONNA_SCENES = ["simple_reflector", "double_reflector", "triple_reflector", "floor_wall", "box",
                  "box_one_screen", "box_two_screens", "box_knife", "simple_wedge",

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from physics.materials import (EPSILON_0, ITU_MATERIALS, ITU_P2040_REVISION, ConstantMaterial,
-                               LayerStack, MaterialParameterError, UnknownMaterialError,
-                               get_material, material_from_spec)
+from raypath.physics.materials import (EPSILON_0, ITU_MATERIALS, ITU_P2040_REVISION,
+                                       ConstantMaterial, LayerStack, MaterialParameterError,
+                                       UnknownMaterialError, get_material, material_from_spec)
 
 # Values computed by hand from P.2040-3 Table 3 (eps_r = a f^b, sigma = c f^d, f in GHz).
 TABLE_VALUES = [

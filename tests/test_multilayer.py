@@ -18,10 +18,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from physics.materials import SPEED_OF_LIGHT, ConstantMaterial, LayerStack, get_material
-from physics.multilayer import (fresnel_coefficients, multilayer_coefficients,
-                                normal_wavenumber_ratio, sionna_slab_coefficients,
-                                stack_coefficients, surface_coefficients)
+from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial, LayerStack, get_material
+from raypath.physics.multilayer import (fresnel_coefficients, multilayer_coefficients,
+                                        normal_wavenumber_ratio, sionna_slab_coefficients,
+                                        stack_coefficients, surface_coefficients)
 
 GHZ = 1e9
 deg = np.deg2rad

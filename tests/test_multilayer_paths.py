@@ -4,11 +4,11 @@ coefficients (multilayer mode), Sionna's single slab in the compatibility mode."
 import numpy as np
 import pytest
 
-from physics.materials import SPEED_OF_LIGHT, ConstantMaterial, LayerStack, get_material
-from physics.multilayer import surface_coefficients
-from simulator.paths import PathSolver
-from simulator.scene import MeshObject, build_scene
-from simulator.shapes import quad_mesh
+from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial, LayerStack, get_material
+from raypath.physics.multilayer import surface_coefficients
+from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.scene.model import MeshObject, build_scene
+from raypath.simulator.scene.shapes import quad_mesh
 
 F = 3.5e9
 LAM = SPEED_OF_LIGHT / F

@@ -12,14 +12,15 @@ import math
 import numpy as np
 import pytest
 
-from physics.materials import get_material
-from physics.optics import (SPEED_OF_LIGHT, LambertianSource, OpticsParameterError, Receiver,
-                            brdf, phong, sample_brdf, surface_optics)
-from simulator.optical import (OpticalError, convolve_pulse, first_bounce_quadrature,
-                               impulse_response, los_response, make_grid, prepare, scene_devices,
-                               trace_emitter, trace_receiver)
-from simulator.scene import MeshObject, build_scene
-from simulator.shapes import box_mesh
+from raypath.physics.materials import get_material
+from raypath.physics.optics import (SPEED_OF_LIGHT, LambertianSource, OpticsParameterError,
+                                    Receiver, brdf, phong, sample_brdf, surface_optics)
+from raypath.simulator.optical.solver import (OpticalError, convolve_pulse,
+                                              first_bounce_quadrature, impulse_response,
+                                              los_response, make_grid, prepare, scene_devices,
+                                              trace_emitter, trace_receiver)
+from raypath.simulator.scene.model import MeshObject, build_scene
+from raypath.simulator.scene.shapes import box_mesh
 
 Z = 4.5
 SIDES = ("west", "east", "south", "north", "floor", "ceiling")
@@ -473,7 +474,7 @@ def test_bad_input_is_refused_clearly():
 
 
 def test_shipped_barry_scenes_define_their_devices():
-    from simulator.io import load_scene
+    from raypath.simulator.io.scenes import load_scene
 
     for name, rho_min in (("barry1993_a", 0.3), ("barry1993_b", 0.09)):
         scene = load_scene(name)
@@ -489,7 +490,7 @@ def test_cli_ir_writes_h_and_summary(tmp_path):
 
     from typer.testing import CliRunner
 
-    from simulator.cli import app
+    from raypath.cli.app import app
 
     pulse = tmp_path / "pulse.csv"
     pulse.write_text("t_s,power_w\n" + "".join(f"{k * 0.5e-9},{1.0 if k < 4 else 0.0}\n"
@@ -522,7 +523,7 @@ def test_cli_ir_devices_on_the_command_line_and_errors(tmp_path):
 
     from typer.testing import CliRunner
 
-    from simulator.cli import app
+    from raypath.cli.app import app
 
     runner = CliRunner()
     out = tmp_path / "ir"
@@ -561,7 +562,7 @@ def test_russian_roulette_and_fixed_budget_agree():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["barry1993_a", "barry1993_b"])
 def test_barry_configurations_emitter_receiver_and_quadrature_agree_closely(name):
-    from simulator.io import load_scene
+    from raypath.simulator.io.scenes import load_scene
 
     scene = load_scene(name)
     sources, receivers = scene_devices(scene)

@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from physics.antennas import Antenna
-from physics.materials import SPEED_OF_LIGHT, get_material
-from physics.multilayer import sionna_slab_coefficients
-from simulator.errors import RaypathError
-from simulator.io import load_scene
-from simulator.paths import PathSolver, Receivers, Transmitter, evaluate
-from simulator.scene import MeshObject, build_scene
-from simulator.shapes import quad_mesh
+from raypath.physics.antennas import Antenna
+from raypath.physics.materials import SPEED_OF_LIGHT, get_material
+from raypath.physics.multilayer import sionna_slab_coefficients
+from raypath.simulator.errors import RaypathError
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.paths.solver import PathSolver, Receivers, Transmitter, evaluate
+from raypath.simulator.scene.model import MeshObject, build_scene
+from raypath.simulator.scene.shapes import quad_mesh
 from tests.path_checks import check_geometry_independently
 
 F = 3.5e9
@@ -315,8 +315,8 @@ def test_rectangular_room_image_counts_up_to_six_reflections():
 
 
 def test_small_batches_give_the_same_paths(monkeypatch):
-    import simulator.candidates as cand
-    import simulator.paths as paths_mod
+    import raypath.simulator.paths.candidates as cand
+    import raypath.simulator.paths.solver as paths_mod
 
     scene = load_scene("sionna:simple_street_canyon")
     rx = np.array([[30.0, 5.0, 1.5], [-40.0, -3.0, 2.0], [20.0, 30.0, 1.5], [5.0, -20.0, 1.5]])

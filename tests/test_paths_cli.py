@@ -8,10 +8,10 @@ import json
 import numpy as np
 from typer.testing import CliRunner
 
-from simulator.cli import app
-from simulator.io import load_scene
-from simulator.io.paths_io import paths_csv_text, read_paths_npz, write_paths_npz
-from simulator.paths import PathSolver
+from raypath.cli.app import app
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.io.paths_io import paths_csv_text, read_paths_npz, write_paths_npz
+from raypath.simulator.paths.solver import PathSolver
 
 runner = CliRunner()
 ARGS = ["paths", "sionna:floor_wall", "--tx", "-1,0.2,1.5", "--rx", "1.5,-0.3,1",
@@ -74,7 +74,7 @@ def test_errors_are_one_line_with_exit_code_2(tmp_path):
 
 
 def test_table_on_a_terminal(monkeypatch, tmp_path):
-    import simulator.commands.paths as cmd
+    import raypath.cli.paths as cmd
 
     monkeypatch.setattr(cmd, "is_terminal", lambda: True)
     result = runner.invoke(app, ARGS + ["--out", str(tmp_path / "p.npz")], terminal_width=160)

@@ -24,14 +24,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from physics.antennas import Antenna
-from physics.materials import SPEED_OF_LIGHT, ConstantMaterial
-from simulator.candidates import DIFFRACTION
-from simulator.errors import RaypathError
-from simulator.io import load_scene
-from simulator.path_geometry import Receivers, Transmitter
-from simulator.paths import PathSolver
-from simulator.scene import MeshObject, build_scene
+from raypath.physics.antennas import Antenna
+from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial
+from raypath.simulator.paths.candidates import DIFFRACTION
+from raypath.simulator.errors import RaypathError
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.paths.geometry import Receivers, Transmitter
+from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.scene.model import MeshObject, build_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -338,7 +338,7 @@ def test_dd_across_the_second_edge_shadow_boundary():
     Plain UTD jumped here (0.34 dB at 3 GHz, 0.008 dB at 30 GHz, extrapolated from 1 and
     3 mm on either side): the DD gave edge 1 the distance parameter to edge 2, the new path
     the one to the receiver. The transition-zone distance parameters
-    (:func:`simulator.diffraction_field.transition_zone_parameters`) make them equal on
+    (:func:`raypath.simulator.paths.diffraction_field.transition_zone_parameters`) make them equal on
     the boundary; what is left is the smooth variation (< 1e-5 dB at 3 and 30 GHz)."""
     d, (h1, h2) = 100.0, (3.0, 2.0)
     scene, top = two_screens(d, (h1, h2))
@@ -389,7 +389,7 @@ def test_wedge_total_field_against_eigenfunction_series(n):
 
 
 def test_api_paths_request_takes_diffraction_options():
-    from api.jobs import PathsRequest, compute_paths
+    from raypath.api.jobs import PathsRequest, compute_paths
 
     req = PathsRequest(scene="street_canyon", tx=[-60.0, 0.0, 8.0], receivers=[[40.0, 2.0, 1.5]],
                        frequency_hz=3.5e9, max_reflections=1, max_diffractions=1,
@@ -451,7 +451,7 @@ def test_double_knife_edge_nearly_in_line_against_fresnel_kirchhoff(pol):
 def test_transition_zone_parameters_limits():
     """h = 1 on edge 2's boundaries (edge 1 gets the distance to the receiver), h = 0 on
     edge 1's (edge 2 gets the source's spherical L); single diffractions untouched."""
-    from simulator.diffraction_field import transition_zone_parameters
+    from raypath.simulator.paths.diffraction_field import transition_zone_parameters
 
     s0, s1, s2 = 100.0, 50.0, 200.0
     n = np.full(3, 2.0)
@@ -481,7 +481,7 @@ def test_cli_diffraction_options(tmp_path):
 
     from typer.testing import CliRunner
 
-    from simulator.cli import app
+    from raypath.cli.app import app
 
     out = tmp_path / "d.json"
     args = ["paths", "sionna:simple_wedge", "--tx", "10,10,1", "--rx", "-10,-20,2",
@@ -504,7 +504,7 @@ def test_cli_diffraction_options(tmp_path):
 def test_reciprocity_and_frequency_vectorisation():
     """Swapping transmitter and receiver gives the same field (PEC wedge coefficients, metal
     faces: R, D, RD, DR, DD paths); path_response over K frequencies equals K evaluations."""
-    from simulator.physical import evaluate, path_response
+    from raypath.simulator.paths.field import evaluate, path_response
 
     scene = load_scene("sionna:box_two_screens")
     a, b = np.array([-3.0, 0.3, 1.2]), np.array([3.0, -0.2, 0.8])

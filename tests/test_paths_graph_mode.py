@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from simulator.io import load_scene
-from simulator.paths import PathSolver
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.paths.solver import PathSolver
 
 
 def test_graph_mode_equals_beam_mode(tmp_path, monkeypatch):

@@ -13,9 +13,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulator.io import load_scene
-from simulator.paths import PathSolver
-from simulator.sionna_bridge import flatten, match, run_path_solver, set_devices, sionna_scene
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.sionna_bridge import (flatten, match, run_path_solver, set_devices,
+                                             sionna_scene)
 from tests.path_checks import check_geometry_independently
 
 F = 3.5e9
@@ -76,8 +77,8 @@ def test_same_paths_as_sionna(sionna, name, refraction):
 def test_antenna_patterns_polarisation_and_orientation_match_sionna(sionna, name):
     """TR 38.901 element, H-polarised and turned at the transmitter; a tilted V half-wave
     dipole at the receivers; transmissions on: Sionna's a for the same paths."""
-    from physics.antennas import Antenna
-    from simulator.paths import Receivers, Transmitter
+    from raypath.physics.antennas import Antenna
+    from raypath.simulator.paths.solver import Receivers, Transmitter
 
     tx_ant, rx_ant = Antenna("tr38901", "H"), Antenna("hw_dipole", "V")
     tx_ori, rx_ori = (0.6, -0.3, 0.2), (-1.1, 0.4, 0.0)

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from physics.antennas import Antenna
-from simulator.errors import RaypathError
-from simulator.io import load_scene
-from simulator.paths import PathSolver, Receivers, Transmitter, evaluate
-from simulator.physical import path_response
+from raypath.physics.antennas import Antenna
+from raypath.simulator.errors import RaypathError
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.paths.solver import PathSolver, Receivers, Transmitter, evaluate
+from raypath.simulator.paths.field import path_response
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +46,7 @@ def test_bad_frequencies_are_refused(canyon):
 
 
 def test_apply_interface_equals_the_operator_product():
-    from physics.polarization import apply_interface, interface_operator
+    from raypath.physics.polarization import apply_interface, interface_operator
     rng = np.random.default_rng(3)
     k_in = rng.normal(size=(50, 3))
     k_in /= np.linalg.norm(k_in, axis=1, keepdims=True)

@@ -7,14 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from physics.antennas import rotation_matrix
-from physics.signals import frequency_grid
-from simulator import radar as rd
-from simulator.errors import RaypathError
-from simulator.io import load_scene
-from simulator.io.antenna_table import read_pattern_table
-from simulator.io.wideband_io import antenna_from_spec
-from simulator.paths import PathSolver
+from raypath.physics.antennas import rotation_matrix
+from raypath.physics.signals import frequency_grid
+from raypath.simulator.wideband import radar as rd
+from raypath.simulator.errors import RaypathError
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.io.antenna_table import read_pattern_table
+from raypath.simulator.io.wideband_io import antenna_from_spec
+from raypath.simulator.paths.solver import PathSolver
 
 C = 299792458.0
 SCENES = Path(__file__).resolve().parents[1] / "scenes"

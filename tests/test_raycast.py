@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from simulator.io import load_scene
-from visibility.raycast import RayCaster
+from raypath.simulator.io.scenes import load_scene
+from raypath.visibility.raycast import RayCaster
 from tests.helpers import box, grid_plane, scene_of, subdivided_box
 
 

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from physics.materials import get_material
-from simulator.errors import SceneError
-from simulator.scene import MeshObject, SceneLimits, build_scene
+from raypath.physics.materials import get_material
+from raypath.simulator.errors import SceneError
+from raypath.simulator.scene.model import MeshObject, SceneLimits, build_scene
 from tests.helpers import box, grid_plane, scene_of, subdivided_box
 
 

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from physics.signals import (channel_frequency_response, frequency_grid, gaussian_monocycle_spectrum,
-                             gaussian_pulse_spectrum, impulse_response, raised_cosine_spectrum,
-                             sampled_spectrum, time_channel_taps)
+from raypath.physics.signals import (channel_frequency_response, frequency_grid,
+                                     gaussian_monocycle_spectrum, gaussian_pulse_spectrum,
+                                     impulse_response, raised_cosine_spectrum, sampled_spectrum,
+                                     time_channel_taps)
 
 
 def test_cfr_of_one_path_is_a_phase_ramp():
@@ -62,7 +63,7 @@ def test_parseval(win):
     f = frequency_grid(1e9, 2e9, 300)
     R = rng.normal(size=(2, 300)) + 1j * rng.normal(size=(2, 300))
     t, r = impulse_response(R, f, window_name=win, oversampling=3)
-    from physics.signals import window
+    from raypath.physics.signals import window
     w = window(win, 300)
     n = 900
     # r = ifft(w R, n) * n / sum(w): sum |r|^2 = (n / sum(w)^2) sum |w R|^2

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from simulator.cli import app
-from simulator.errors import SceneError
-from simulator.io import load_scene
-from simulator.io.tunnel_file import load_tunnel, tunnel_from_description
-from visibility.tunnel_geometry import CircularProfile, tunnel_mesh
+from raypath.cli.app import app
+from raypath.simulator.errors import SceneError
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.io.tunnel_file import load_tunnel, tunnel_from_description
+from raypath.visibility.tunnel_geometry import CircularProfile, tunnel_mesh
 
 SHIPPED = ("tunnel_straight_rect", "tunnel_straight_circ", "tunnel_curved", "tunnel_curved_circ")
 

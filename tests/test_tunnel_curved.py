@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from physics.materials import SPEED_OF_LIGHT, ConstantMaterial, get_material
-from physics.multilayer import fresnel_coefficients
-from simulator.tunnel import TunnelSolver, _basis, _trace_sequence
-from visibility.tunnel_geometry import (CircularProfile, CurvedSection, RectangularProfile,
-                                        StraightSection, build_tunnel)
+from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial, get_material
+from raypath.physics.multilayer import fresnel_coefficients
+from raypath.simulator.tunnel.solver import TunnelSolver, _basis, _trace_sequence
+from raypath.visibility.tunnel_geometry import (CircularProfile, CurvedSection,
+                                                RectangularProfile, StraightSection, build_tunnel)
 
 ROCK = ConstantMaterial(name="rock", relative_permittivity=5.0, conductivity_s_per_m=0.01)
 MATS = {"walls": ROCK, "floor": ROCK, "ceiling": ROCK}
@@ -191,7 +191,7 @@ def test_facetted_mode_flat_facets_reduce_to_planar_tunnels():
     """Facetted comparison mode: four flat facets of a circle of radius 2 m form a
     square tunnel rotated by 45 degrees (side 2 sqrt 2): the image-method path count
     2K^2 + 2K + 1; a facetted straight rectangular tunnel is the analytic one."""
-    from visibility.tunnel_geometry import facet_tunnel
+    from raypath.visibility.tunnel_geometry import facet_tunnel
 
     circ = build_tunnel(CircularProfile(2.0), [StraightSection(120.0)], {"walls": ROCK})
     sq = facet_tunnel(circ, facets=4, interpolate_normals=False)
@@ -212,7 +212,7 @@ def test_facetted_mode_flat_facets_reduce_to_planar_tunnels():
 
 
 def test_facetted_mode_interpolated_normals_on_a_torus_are_finite():
-    from visibility.tunnel_geometry import facet_tunnel
+    from raypath.visibility.tunnel_geometry import facet_tunnel
 
     tun = build_tunnel(CircularProfile(2.0, 0.5), [StraightSection(10.0),
                        CurvedSection(100.0, np.pi / 8, "left")], {"walls": ROCK, "floor": ROCK})

@@ -6,10 +6,10 @@ import mpmath
 import numpy as np
 import pytest
 
-from physics.materials import get_material
-from visibility.tunnel_geometry import (CircularProfile, CurvedSection, RectangularProfile,
-                                        StraightSection, TunnelGeometryError, build_tunnel,
-                                        torus_distance)
+from raypath.physics.materials import get_material
+from raypath.visibility.tunnel_geometry import (CircularProfile, CurvedSection,
+                                                RectangularProfile, StraightSection,
+                                                TunnelGeometryError, build_tunnel, torus_distance)
 
 CONCRETE = get_material("itu_concrete")
 MATS = {"walls": CONCRETE, "floor": CONCRETE, "ceiling": CONCRETE}

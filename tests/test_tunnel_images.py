@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from physics.materials import SPEED_OF_LIGHT, get_material
-from simulator.tunnel import TunnelInputError, TunnelSolver, hammersley_directions
+from raypath.physics.materials import SPEED_OF_LIGHT, get_material
+from raypath.simulator.tunnel.solver import TunnelInputError, TunnelSolver, hammersley_directions
 from tests.tunnel_reference import image_coefficients, image_paths
-from visibility.tunnel_geometry import RectangularProfile, StraightSection, build_tunnel
+from raypath.visibility.tunnel_geometry import RectangularProfile, StraightSection, build_tunnel
 
 CONCRETE = get_material("itu_concrete")
 MATS = {"walls": CONCRETE, "floor": CONCRETE, "ceiling": CONCRETE}
@@ -139,9 +139,9 @@ def test_agrees_with_the_deterministic_path_solver():
     """The repository's image-method PathSolver on a mesh of the same tunnel (four quads,
     exact multilayer walls 20 m thick, i.e. half-spaces to exp(-220)): the same 25 paths
     per receiver up to 3 reflections, lengths to 1e-12 m and V-V coefficients to 1e-6."""
-    from simulator.paths import PathSolver, evaluate
-    from simulator.scene import MeshObject, build_scene
-    from simulator.shapes import quad_mesh
+    from raypath.simulator.paths.solver import PathSolver, evaluate
+    from raypath.simulator.scene.model import MeshObject, build_scene
+    from raypath.simulator.scene.shapes import quad_mesh
 
     mat = get_material("itu_concrete").with_thickness(20.0)
     quads = [[[0, -2, 0], [300, -2, 0], [300, 2, 0], [0, 2, 0]],
@@ -174,7 +174,7 @@ def test_agrees_with_the_deterministic_path_solver():
 def test_layer_stack_walls_tend_to_the_half_space():
     """A wall given as a layer stack is applied as an exact multilayer with vacuum behind;
     a 20 m concrete layer reflects like the concrete half-space, a 5 cm one does not."""
-    from physics.materials import LayerStack
+    from raypath.physics.materials import LayerStack
 
     concrete = get_material("itu_concrete")
     thick = LayerStack(name="lining", layers=((concrete, 20.0),))

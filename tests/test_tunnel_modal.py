@@ -24,13 +24,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from physics.materials import SPEED_OF_LIGHT, ConstantMaterial, get_material
-from simulator.tunnel import TunnelSolver
+from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial, get_material
+from raypath.simulator.tunnel.solver import TunnelSolver
 from tests.tunnel_reference import (circular_mode_sum, emslie_db_per_m, fit_db_per_100m,
                                     image_coefficients, image_paths, marcatili_db_per_m,
                                     rectangular_mode_sum)
-from visibility.tunnel_geometry import (CircularProfile, CurvedSection, RectangularProfile,
-                                        StraightSection, build_tunnel)
+from raypath.visibility.tunnel_geometry import (CircularProfile, CurvedSection,
+                                                RectangularProfile, StraightSection, build_tunnel)
 
 ROCK = ConstantMaterial(name="rock", relative_permittivity=5.0, conductivity_s_per_m=0.01)
 CONCRETE = get_material("itu_concrete")
@@ -180,7 +180,7 @@ def test_strong_bend_paths_turn_and_lose_as_gallery_rays(strong_bend):
     the cylinders: outer wall +, convex inner wall -), and for V (TE on the side
     walls, E tangential) the side-wall loss per radian of turning is the gallery value
     ``2 Re(1 / sqrt(K - 1))`` [Np/rad] within 2 %."""
-    from physics.multilayer import fresnel_coefficients
+    from raypath.physics.multilayer import fresnel_coefficients
 
     tun, p, s, R = strong_bend
     f = 2.4e9
@@ -287,7 +287,7 @@ def test_circular_window_is_eh11_dominated(frequency_hz):
 @pytest.mark.xfail(strict=True, reason="ray-theory limit: the exact-path GO sum is 8-14 dB above "
                    "the mode sum and decays at 2.08 / 2.16 (900 MHz) and 1.02 / 1.05 (2.4 GHz) "
                    "vs 2.65 and 2.98 dB/100 m (V / H). Uniform caustic fields (Airy or Bessel "
-                   "pairs, the ring integral of simulator/tunnel_ring.py) cut the excess to "
+                   "pairs, the ring integral of simulator/tunnel/ring.py) cut the excess to "
                    "2-5 dB but not the slope (ring: 1.32 / 1.77 and 1.45 / 2.00): each "
                    "meridional ray stays TE or TM over all its bounces, so the ring sums "
                    "decay at the TE and TM rates (each verified against the scalar mode sum), "

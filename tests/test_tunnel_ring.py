@@ -1,4 +1,4 @@
-"""Uniform field at axial caustics (simulator/tunnel_ring.py): the Bessel form of a GO
+"""Uniform field at axial caustics (simulator/tunnel/ring.py): the Bessel form of a GO
 pair, the ring integral against it and against GO, and the scalar modal limit."""
 
 from __future__ import annotations
@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import simulator.tunnel_paths as tunnel_paths
-from physics.materials import SPEED_OF_LIGHT, ConstantMaterial
-from physics.multilayer import fresnel_coefficients
-from simulator.tunnel import TunnelSolver
-from simulator.tunnel_ring import bessel_pair, ring_families, ring_field, trace_rings
+import raypath.simulator.tunnel.results as tunnel_paths
+from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial
+from raypath.physics.multilayer import fresnel_coefficients
+from raypath.simulator.tunnel.solver import TunnelSolver
+from raypath.simulator.tunnel.ring import bessel_pair, ring_families, ring_field, trace_rings
 from tests.tunnel_reference import fit_db_per_100m, l0_mode_sum
-from visibility.tunnel_geometry import CircularProfile, StraightSection, build_tunnel
+from raypath.visibility.tunnel_geometry import CircularProfile, StraightSection, build_tunnel
 
 ROCK = ConstantMaterial(name="rock", relative_permittivity=5.0, conductivity_s_per_m=0.01)
 AXIS = np.array([1.0, 0.0, 0.0])
@@ -129,7 +129,7 @@ def test_ring_reproduces_go_outside_the_caustic_zone():
     walls, V), which checks the normalisation and the Maslov index of the quadrature
     (measured 0.4-1.0 %; 0.7-2.3 % at 5 GHz: the next asymptotic order). With too few
     azimuths for that phase the ring is not resolved and ring_gain keeps GO."""
-    from simulator.tunnel_ring import ring_gain
+    from raypath.simulator.tunnel.ring import ring_gain
 
     f = 1e10
     tun = _tunnel(2.0, 100.0)

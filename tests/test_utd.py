@@ -25,8 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from physics import utd  # noqa: E402
-from physics.materials import SPEED_OF_LIGHT, ConstantMaterial, get_material  # noqa: E402
+from raypath.physics import utd  # noqa: E402
+from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial, get_material  # noqa: E402
 
 _spec = importlib.util.spec_from_file_location("utd_exact", ROOT / "validation" / "utd_exact.py")
 exact = importlib.util.module_from_spec(_spec)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from visibility.beams import (image_beam_excludes, keller_cone_excludes, keller_reaches,
-                              sector_excludes)
+from raypath.visibility.beams import (image_beam_excludes, keller_cone_excludes, keller_reaches,
+                                      sector_excludes)
 
 
 def _triangle_points(tri, n, rng):

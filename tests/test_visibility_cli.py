@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from simulator.cli import app
-from simulator.io import load_scene
-from simulator.io.visibility_cache import (cached_graph, graph_key, load_graph, save_graph)
+from raypath.cli.app import app
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.io.visibility_cache import cached_graph, graph_key, load_graph, save_graph
 from tests.helpers import box, scene_of
-from visibility.graph import GraphOptions, build_graph
+from raypath.visibility.graph import GraphOptions, build_graph
 
 runner = CliRunner()
 

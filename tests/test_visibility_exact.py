@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulator.shapes import quad_mesh
+from raypath.simulator.scene.shapes import quad_mesh
 from tests.helpers import box, scene_of
 from tests.visibility_scenes import (closed_slit, crossing_planes, nearly_coplanar, numpy_caster,
                                      slit, wall_with_window)
-from visibility.exact import (ExactOptions, Halfspace, Status, VisibilityScene, pair_visibility,
-                              point_visibility)
+from raypath.visibility.exact import (ExactOptions, Halfspace, Status, VisibilityScene,
+                                      pair_visibility, point_visibility)
 
 
 def _free(scene, seg, fa=-1, fb=-1):
@@ -156,7 +156,7 @@ def test_double_description_split_keeps_the_whole_cell():
     """Every point of a split cell lies in one of the two children (no generator lost)."""
     from scipy.optimize import linprog
 
-    import visibility.exact as ex
+    import raypath.visibility.exact as ex
 
     def in_cone(G, x):
         r = linprog(np.zeros(len(G)), A_eq=G.T, b_eq=x, bounds=[(0, None)] * len(G),
@@ -278,7 +278,7 @@ def test_a_wedge_lying_on_an_occluder_plane_is_not_blocked_by_it():
 
 
 def test_open_cells_without_real_lines_are_recognised():
-    import visibility.exact as ex
+    import raypath.visibility.exact as ex
 
     rng = np.random.default_rng(4)
     a = rng.uniform(-0.3, 0.3, (3, 3)) + [0, 0, -0.4]

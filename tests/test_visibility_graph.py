@@ -8,8 +8,8 @@ import pytest
 from tests.visibility_scenes import (boxes_in_room, check_witnesses, closed_slit, crossing_planes,
                                      missed_visible_pairs, nearly_coplanar, occluder_cluster,
                                      office_floor, random_triangles, slit, wall_with_window)
-from visibility.exact import VisibilityScene
-from visibility.graph import GraphOptions, build_graph, visible_from_point
+from raypath.visibility.exact import VisibilityScene
+from raypath.visibility.graph import GraphOptions, build_graph, visible_from_point
 
 SCENES = {
     "boxes_in_room": boxes_in_room,

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from tests.visibility_scenes import boxes_in_room, occluder_cluster
-from visibility import kernels
-from visibility.graph import build_graph
+from raypath.visibility import kernels
+from raypath.visibility.graph import build_graph
 
 needs_numba = pytest.mark.skipif(kernels._numba is None, reason="numba not installed")
 

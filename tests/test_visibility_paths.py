@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulator.graph_candidates import GraphPruned, graph_path_solver
-from simulator.io import load_scene
-from simulator.paths import PathSolver
+from raypath.simulator.paths.graph_pruning import GraphPruned, graph_path_solver
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.paths.solver import PathSolver
 from tests.visibility_scenes import boxes_in_room
-from visibility.graph import build_graph
+from raypath.visibility.graph import build_graph
 
 F = 3.5e9
 

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from visibility.plucker import (Frame, dual, is_real, line_through, normalize, orientation,
-                                orientation_sign, plane_side_sign, point_and_direction, quadric,
-                                side, stabs_convex_polygon)
+from raypath.visibility.plucker import (Frame, dual, is_real, line_through, normalize,
+                                        orientation, orientation_sign, plane_side_sign,
+                                        point_and_direction, quadric, side, stabs_convex_polygon)
 
 coords = st.floats(-10, 10, allow_nan=False, width=64)
 points = st.tuples(coords, coords, coords)

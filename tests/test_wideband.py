@@ -4,11 +4,11 @@ the frequency-flat approximation, Parseval, chunking, taps and bad input."""
 import numpy as np
 import pytest
 
-from physics.signals import frequency_grid, time_channel_taps, window
-from simulator import wideband as wb
-from simulator.errors import RaypathError
-from simulator.io import load_scene
-from simulator.paths import PathSolver
+from raypath.physics.signals import frequency_grid, time_channel_taps, window
+from raypath.simulator.wideband import channel as wb
+from raypath.simulator.errors import RaypathError
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.paths.solver import PathSolver
 
 C = 299792458.0
 EPS0 = 8.8541878128e-12
@@ -209,8 +209,8 @@ def test_wideband_equals_the_narrowband_stage_at_each_frequency_with_diffraction
     """Every path type the solver traces (here LOS, reflections and UTD diffraction on
     Sionna's wedge scene), with antennas: H at each frequency is the sum of the
     one-frequency PathSet's a exp(-j 2 pi f tau)."""
-    from physics.antennas import Antenna
-    from simulator.paths import Receivers, Transmitter, evaluate
+    from raypath.physics.antennas import Antenna
+    from raypath.simulator.paths.solver import Receivers, Transmitter, evaluate
 
     scene = load_scene("sionna:simple_wedge")
     solver = PathSolver(1, 0, max_num_diffractions=1)

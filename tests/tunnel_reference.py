@@ -1,10 +1,10 @@
 """Independent references for the tunnel tests: image method and modal attenuation.
 
-The image method here shares no code with simulator/tunnel.py: images of the
+The image method here shares no code with simulator/tunnel/solver.py: images of the
 receiver in the walls of an infinite rectangular tunnel (floor z = 0, ceiling
 z = h, side walls y = +-w/2), the reflection sequence read from the crossings
 of the straight image line with the image grid, polarisation carried by 3x3
-operators built from the Fresnel coefficients of physics.multilayer (the
+operators built from the Fresnel coefficients of raypath.physics.multilayer (the
 material physics has its own tests).
 
 Modal references:
@@ -45,8 +45,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import jn_zeros, jv
 
-from physics.materials import SPEED_OF_LIGHT
-from physics.multilayer import fresnel_coefficients
+from raypath.physics.materials import SPEED_OF_LIGHT
+from raypath.physics.multilayer import fresnel_coefficients
 
 
 def _theta_hat(k):

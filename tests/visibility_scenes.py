@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from simulator.shapes import quad_mesh
+from raypath.simulator.scene.shapes import quad_mesh
 from tests.helpers import box, scene_of
-from visibility.raycast import RayCaster
+from raypath.visibility.raycast import RayCaster
 
 
 def boxes_in_room():

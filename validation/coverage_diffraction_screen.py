@@ -2,7 +2,7 @@
 
 Street canyon (sionna:simple_street_canyon), transmitter (0, 0, 10) m, 3.5 GHz, cells of
 CELL m at 1.5 m, cell centres (``cell_average="points"``). For each order setting, the
-map is computed with the screen (:func:`simulator.diffraction._receiver_screen`) and
+map is computed with the screen (:func:`raypath.simulator.paths.diffraction._receiver_screen`) and
 without it (every diffracted candidate tried against every receiver), in the same
 process, warm (path trees built by a first call); the maps must be identical.
 
@@ -20,9 +20,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from simulator import coverage, diffraction  # noqa: E402
-from simulator.coverage import CoverageSolver, plane_grid  # noqa: E402
-from simulator.io import load_scene  # noqa: E402
+from raypath.simulator.coverage import solver as coverage
+from raypath.simulator.paths import diffraction  # noqa: E402
+from raypath.simulator.coverage.solver import CoverageSolver, plane_grid  # noqa: E402
+from raypath.simulator.io.scenes import load_scene  # noqa: E402
 
 SETTINGS = {
     "D only (first order from tx)": dict(max_num_reflections=0, max_num_diffractions=1,

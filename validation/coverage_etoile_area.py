@@ -1,5 +1,5 @@
 """Exact area-averaged coverage (``cell_average="area"``) on Sionna's etoile: run time
-with the lossless occluder culling of :mod:`simulator.lit_regions`, and the RMSE
+with the lossless occluder culling of :mod:`raypath.simulator.coverage.lit_regions`, and the RMSE
 against Sionna RT's RadioMapSolver.
 
 Setup (``ETOILE``, as ``SETUPS["etoile"]`` in validation/coverage_vs_sionna.py):
@@ -59,8 +59,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
 
-from simulator.coverage import CoverageSolver, clear_path_trees, plane_grid  # noqa: E402
-from simulator.io import load_scene  # noqa: E402
+from raypath.simulator.coverage.solver import CoverageSolver, clear_path_trees, plane_grid  # noqa: E402
+from raypath.simulator.io.scenes import load_scene  # noqa: E402
 
 ETOILE = {"tx": [-160.0, 70.0, 20.0], "center": [-150.0, 50.0, 1.5], "size": [300.0, 300.0],
           "cell": 4.0}

@@ -105,7 +105,7 @@ def sionna_ladder(samples: list[int], depth: int = DEPTH):
 
 
 def raypath_grid():
-    from simulator.coverage import plane_grid
+    from raypath.simulator.coverage.solver import plane_grid
 
     cx, cy, cz = CENTER
     sx, sy = SIZE
@@ -114,7 +114,7 @@ def raypath_grid():
 
 def raypath_map(scene, grid, mode: str, k: int, keep_tree: bool, depth: int = DEPTH,
                 workers: int = 1):
-    from simulator.coverage import CoverageSolver, clear_path_trees
+    from raypath.simulator.coverage.solver import CoverageSolver, clear_path_trees
 
     if not keep_tree:
         clear_path_trees()
@@ -128,14 +128,14 @@ def raypath_map(scene, grid, mode: str, k: int, keep_tree: bool, depth: int = DE
 
 
 def ladder(max_log_rays: int) -> dict:
-    from simulator.io import load_scene
+    from raypath.simulator.io.scenes import load_scene
 
     grid = raypath_grid()
     # raypath first call in the process (cold), then its reference and ladder
     t0 = time.perf_counter()
     scene = load_scene(f"sionna:{SCENE}")
     load_s = time.perf_counter() - t0
-    from simulator.io.visibility_cache import cached_graph
+    from raypath.simulator.io.visibility_cache import cached_graph
 
     t0 = time.perf_counter()
     _, graph_loaded = cached_graph(scene)   # once per scene (seconds here), then on disk
@@ -242,8 +242,8 @@ def sionna_equal_error(rows: list[dict], ref: str) -> list[dict]:
 
 def scaling_child(mode: str, k: int, cells: int, depth: int) -> None:
     """One scaling run (in a fresh process): prints a JSON line."""
-    from simulator.coverage import CoverageSolver, plane_grid
-    from simulator.io import load_scene
+    from raypath.simulator.coverage.solver import CoverageSolver, plane_grid
+    from raypath.simulator.io.scenes import load_scene
 
     scene = load_scene(f"sionna:{SCENE}")
     cell = float(np.sqrt(SIZE[0] * SIZE[1] / cells))

@@ -26,10 +26,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from simulator.io import load_scene  # noqa: E402
-from simulator.paths import PathSolver  # noqa: E402
-from simulator.sionna_bridge import (flatten, import_sionna_rt, match, run_path_solver,  # noqa: E402
-                                     set_devices, sionna_scene)
+from raypath.simulator.io.scenes import load_scene  # noqa: E402
+from raypath.simulator.paths.solver import PathSolver  # noqa: E402
+from raypath.simulator.sionna_bridge import (flatten, import_sionna_rt, match, run_path_solver,
+                                             set_devices, sionna_scene)
 
 F = 3.5e9
 CASES = {

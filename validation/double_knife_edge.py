@@ -79,10 +79,10 @@ def nearly_in_line_sweep(pol: str, frequency_hz: float,
     """(source offset [m], UTD [dB], Fresnel-Kirchhoff [dB]) with the source moving
     through the line of both edges (edges 3 m and 2 m high, 100 m apart, receiver at
     height 0 100 m behind the second): DD, slope diffraction and the edge-2 path."""
-    from physics.antennas import Antenna
-    from physics.materials import SPEED_OF_LIGHT
-    from simulator.path_geometry import Receivers, Transmitter
-    from simulator.paths import PathSolver
+    from raypath.physics.antennas import Antenna
+    from raypath.physics.materials import SPEED_OF_LIGHT
+    from raypath.simulator.paths.geometry import Receivers, Transmitter
+    from raypath.simulator.paths.solver import PathSolver
     from tests.test_paths_diffraction import field, on_edges, two_screens
 
     d, (h1, h2) = 100.0, (3.0, 2.0)
@@ -104,7 +104,7 @@ def nearly_in_line_sweep(pol: str, frequency_hz: float,
 
 
 def main() -> int:
-    from simulator.physical import evaluate  # noqa: F401  (import check)
+    from raypath.simulator.paths.field import evaluate  # noqa: F401  (import check)
     from tests.test_paths_diffraction import two_screens_dd_sweep
 
     for pol in ("H", "V"):

@@ -21,8 +21,8 @@ import numpy as np
 
 from timing import best_of
 
-from physics.materials import SPEED_OF_LIGHT, ConstantMaterial, LayerStack, get_material
-from physics.multilayer import stack_coefficients
+from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial, LayerStack, get_material
+from raypath.physics.multilayer import stack_coefficients
 
 N_FREQ, N_ANGLE, N_SAMPLE, REPEATS = 10_000, 100, 2_000, 3
 

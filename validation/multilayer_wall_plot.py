@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from physics.materials import SPEED_OF_LIGHT, LayerStack, Material, get_material
-from physics.multilayer import sionna_slab_coefficients, stack_coefficients
+from raypath.physics.materials import SPEED_OF_LIGHT, LayerStack, Material, get_material
+from raypath.physics.multilayer import sionna_slab_coefficients, stack_coefficients
 
 OUT = Path(__file__).resolve().parent / "out"
 PLASTER, BRICK, CONCRETE, VACUUM = (get_material(n) for n in

@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from physics.optics import Receiver
-from simulator.io import load_scene
-from simulator.optical import (first_bounce_quadrature, make_grid, prepare, scene_devices,
-                               trace_emitter, trace_receiver)
+from raypath.physics.optics import Receiver
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.optical.solver import (first_bounce_quadrature, make_grid, prepare,
+                                              scene_devices, trace_emitter, trace_receiver)
 
 OUT = Path(__file__).resolve().parent / "out"
 K = 10
@@ -139,7 +139,7 @@ def many_receivers(scene, n_paths):
     """Efficiency 1 / (var x time) of the total diffuse power, for 1, 16 and 64 receivers
     (4 x 4 and 8 x 8 grids at desk height 0.85 m), for the Barry A source (m = 1) and a
     narrow-beam version of it (m = 20, half-power semi-angle 15 degrees)."""
-    from physics.optics import LambertianSource
+    from raypath.physics.optics import LambertianSource
 
     sources, receivers = scene_devices(scene)
 

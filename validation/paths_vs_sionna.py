@@ -31,8 +31,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from simulator.io import load_scene  # noqa: E402
-from simulator.paths import PathSolver, evaluate  # noqa: E402
+from raypath.simulator.io.scenes import load_scene  # noqa: E402
+from raypath.simulator.paths.solver import PathSolver, evaluate  # noqa: E402
 
 TX = np.array([0.0, 0.0, 10.0])
 F = 3.5e9
@@ -84,7 +84,7 @@ def fast_match(ours, theirs, tol: float) -> tuple[int, int]:
 
 def agreement() -> None:
     """Per-scene agreement table of tests/test_paths_sionna.py (depth 3, iso/V)."""
-    from simulator.sionna_bridge import import_sionna_rt
+    from raypath.simulator.sionna_bridge import import_sionna_rt
     from tests.test_paths_sionna import CASES, compare
 
     rt = import_sionna_rt()
@@ -106,7 +106,7 @@ def agreement() -> None:
 
 def _extras(scene, ours, theirs) -> str:
     """Paths raypath finds and Sionna does not, and how many pass the independent check."""
-    from simulator.sionna_bridge import match
+    from raypath.simulator.sionna_bridge import match
     from tests.path_checks import check_geometry_independently
 
     if ours.num_paths > 20_000:
@@ -143,8 +143,8 @@ def main() -> None:
     scene = load_scene("sionna:simple_street_canyon")
     rt = None
     if not args.no_sionna:
-        from simulator.sionna_bridge import (flatten, import_sionna_rt, run_path_solver,
-                                             set_devices, sionna_scene)
+        from raypath.simulator.sionna_bridge import (flatten, import_sionna_rt, run_path_solver,
+                                                     set_devices, sionna_scene)
         rt = import_sionna_rt()
         s_scene = sionna_scene(rt, "simple_street_canyon", F)
         s_solver = rt.PathSolver()

@@ -18,8 +18,8 @@ import numpy as np
 
 from timing import best_of
 
-from simulator.io import load_scene
-from visibility.raycast import RayCaster
+from raypath.simulator.io.scenes import load_scene
+from raypath.visibility.raycast import RayCaster
 
 
 

@@ -21,9 +21,9 @@ along the axis:
   azimuths closest to opposite), replaced by the uniform form of an axial caustic,
   ``2 pi e^{j(pi c/2 + pi/4)} e^{-jk Lbar} [A0 J0(z) + j A1 J1(z)]``,
   ``z = k (L2 - L1) / 2``, ``A0 +- A1 = sqrt(z / 2 pi) b1,2``
-  (:func:`simulator.tunnel_ring.bessel_pair`);
+  (:func:`raypath.simulator.tunnel.ring.bessel_pair`);
 - ``ring, N``: every family (receiver, reflection sequence) replaced by its ring
-  integral (:mod:`simulator.tunnel_ring`: Maslov integral, stationary phase in the
+  integral (:mod:`raypath.simulator.tunnel.ring`: Maslov integral, stationary phase in the
   polar launch angle, N-point quadrature over the launch azimuth), at N = 16, 32, 64;
 - ``RDN``: ray-density normalisation (Didascalou et al., IEEE TAP 48(9), 2001), 900 MHz
   only: the amplitude of each exact path from the number of launched rays of its order
@@ -52,12 +52,12 @@ from scipy.special import airy
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import simulator.tunnel_paths as tunnel_paths  # noqa: E402
-from physics.materials import SPEED_OF_LIGHT  # noqa: E402
-from physics.multilayer import fresnel_coefficients  # noqa: E402
-from simulator.tunnel import TunnelSolver  # noqa: E402
-from simulator.tunnel_rays import _trace_free, hammersley_directions  # noqa: E402
-from simulator.tunnel_ring import bessel_pair, ring_field, ring_gain, trace_rings  # noqa: E402
+import raypath.simulator.tunnel.results as tunnel_paths  # noqa: E402
+from raypath.physics.materials import SPEED_OF_LIGHT  # noqa: E402
+from raypath.physics.multilayer import fresnel_coefficients  # noqa: E402
+from raypath.simulator.tunnel.solver import TunnelSolver  # noqa: E402
+from raypath.simulator.tunnel.rays import _trace_free, hammersley_directions  # noqa: E402
+from raypath.simulator.tunnel.ring import bessel_pair, ring_field, ring_gain, trace_rings  # noqa: E402
 from tests.test_tunnel_modal import ROCK, _circular_case  # noqa: E402
 from tests.tunnel_reference import (_modal_factors, circular_mode_sum,  # noqa: E402
                                     fit_db_per_100m, l0_mode_sum, marcatili_db_per_m)
@@ -171,7 +171,7 @@ def _axial_pairs(p):
 
 def bessel_gain(p, pol, f):
     """GO pairs across the axial caustic replaced by their uniform Bessel form
-    (:func:`simulator.tunnel_ring.bessel_pair`), other paths GO."""
+    (:func:`raypath.simulator.tunnel.ring.bessel_pair`), other paths GO."""
     k, b, field = _go_terms(p, pol, f)
     pairs = _axial_pairs(p)
     for i, j in pairs:

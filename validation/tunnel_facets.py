@@ -21,10 +21,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from physics.materials import ConstantMaterial  # noqa: E402
-from simulator.tunnel import TunnelSolver  # noqa: E402
-from visibility.tunnel_geometry import (CircularProfile, CurvedSection,  # noqa: E402
-                                        StraightSection, build_tunnel, facet_tunnel)
+from raypath.physics.materials import ConstantMaterial  # noqa: E402
+from raypath.simulator.tunnel.solver import TunnelSolver  # noqa: E402
+from raypath.visibility.tunnel_geometry import (CircularProfile, CurvedSection, StraightSection,
+                                                build_tunnel, facet_tunnel)
 
 ROCK = ConstantMaterial(name="rock", relative_permittivity=5.0, conductivity_s_per_m=0.01)
 F = 9e8

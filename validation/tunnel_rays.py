@@ -22,10 +22,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from physics.materials import get_material  # noqa: E402
-from simulator.tunnel import TunnelSolver  # noqa: E402
+from raypath.physics.materials import get_material  # noqa: E402
+from raypath.simulator.tunnel.solver import TunnelSolver  # noqa: E402
 from tests.tunnel_reference import image_coefficients, image_paths  # noqa: E402
-from visibility.tunnel_geometry import RectangularProfile, StraightSection, build_tunnel  # noqa: E402
+from raypath.visibility.tunnel_geometry import RectangularProfile, StraightSection, build_tunnel  # noqa: E402
 
 F = 2.4e9
 K = 10

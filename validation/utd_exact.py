@@ -2,10 +2,10 @@
 
 Run ``python validation/utd_exact.py`` from the repository root. It prints, for each
 case, the largest relative error of the total field (geometrical optics + UTD,
-:mod:`physics.utd`) against the exact solution over a ring of observation angles at
+:mod:`raypath.physics.utd`) against the exact solution over a ring of observation angles at
 each distance from the edge, and writes ``validation/out/utd_exact.png``.
 
-Exact references (written here, independent of :mod:`physics.utd`):
+Exact references (written here, independent of :mod:`raypath.physics.utd`):
 
 - :func:`sommerfeld_half_plane`: Sommerfeld's closed form for a plane wave on a
   perfectly conducting half-plane, through the Fresnel integrals of
@@ -14,7 +14,7 @@ Exact references (written here, independent of :mod:`physics.utd`):
   eigenfunction (Bessel-Fourier) series for a perfectly conducting wedge of exterior
   angle ``n pi``, soft (Dirichlet) and hard (Neumann).
 
-Conventions are those of :mod:`physics.utd`: exp(+j omega t), angles from the 0-face,
+Conventions are those of :mod:`raypath.physics.utd`: exp(+j omega t), angles from the 0-face,
 a plane wave arriving from direction ``phi'`` is ``exp(j k rho cos(phi - phi'))`` (unit
 amplitude at the edge), a line source is ``H0^(2)(k R)``.
 
@@ -41,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from physics import utd  # noqa: E402
+from raypath.physics import utd  # noqa: E402
 
 _EXP_J_PI_4 = np.exp(0.25j * np.pi)
 

@@ -31,14 +31,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # for tests.visibility_scenes
 
-from simulator.candidates import BeamPruned, FaceGeometry
-from simulator.errors import RaypathError
-from simulator.graph_candidates import GraphPruned, graph_path_solver
-from simulator.io import load_scene
-from simulator.io.visibility_cache import save_graph
-from simulator.paths import PathSolver
+from raypath.simulator.paths.candidates import BeamPruned, FaceGeometry
+from raypath.simulator.errors import RaypathError
+from raypath.simulator.paths.graph_pruning import GraphPruned, graph_path_solver
+from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.io.visibility_cache import save_graph
+from raypath.simulator.paths.solver import PathSolver
 from tests.visibility_scenes import check_witnesses, missed_visible_pairs, office_floor
-from visibility.graph import GraphOptions, build_graph
+from raypath.visibility.graph import GraphOptions, build_graph
 
 OUT_DIR = Path(__file__).parent / "out"
 CHECK = "--check" in sys.argv

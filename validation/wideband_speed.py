@@ -5,7 +5,7 @@ streets (1.5 m), depth 3 with transmissions (about 1,000 paths), Sionna's
 single slab. Times (best of ``--repeats``, same process, warm):
 
 - the geometric stage (``PathSolver.trace``) once;
-- the physical stage (:func:`simulator.wideband.channel`) for K frequencies,
+- the physical stage (:func:`raypath.simulator.wideband.channel.channel`) for K frequencies,
   with the default chunk size and with fixed chunk sizes;
 - one frequency done the narrowband way (trace + physical stage at one
   frequency), multiplied by K: what recomputing the geometry per frequency
@@ -31,9 +31,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from simulator import wideband  # noqa: E402
-from simulator.io import load_scene  # noqa: E402
-from simulator.paths import PathSolver  # noqa: E402
+from raypath.simulator.wideband import channel as wideband  # noqa: E402
+from raypath.simulator.io.scenes import load_scene  # noqa: E402
+from raypath.simulator.paths.solver import PathSolver  # noqa: E402
 from validation.paths_vs_sionna import street_receivers  # noqa: E402
 from validation.timing import best_of  # noqa: E402
 

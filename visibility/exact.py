@@ -91,7 +91,7 @@ Degenerate-input rules (all tested in ``tests/test_visibility_exact.py``)
   on the float inputs) against the plane through three input points.
 - Flat configurations (all connecting segments in one plane: two parallel or
   meeting wedge edges, a point and an edge) are decided in that plane by the exact
-  2-D line-space subtraction of :mod:`visibility.planar`; occluders lying in the
+  2-D line-space subtraction of :mod:`raypath.visibility.planar`; occluders lying in the
   plane are grazed, not crossed, and do not occlude. Collinear ones stay
   ``UNCERTAIN``.
 - An open cell of the line-space BSP whose generators' side products all have one
@@ -103,7 +103,7 @@ Degenerate-input rules (all tested in ``tests/test_visibility_exact.py``)
 
 Speed: the inner loops (occluder clipping, witness candidates in a cell, hull
 planes, double-description adjacency counts, the sign test above, brute-force
-ray hits) are compiled with numba in :mod:`visibility.kernels`, whose Python
+ray hits) are compiled with numba in :mod:`raypath.visibility.kernels`, whose Python
 source is the reference (same arithmetic in the same order; tested equal).
 
 References
@@ -123,8 +123,8 @@ from enum import Enum
 import numpy as np
 import numpy.typing as npt
 
-from visibility import kernels
-from visibility.plucker import Frame, dual, line_through, orientation_sign
+from raypath.visibility import kernels
+from raypath.visibility.plucker import Frame, dual, line_through, orientation_sign
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -184,7 +184,7 @@ UNCERTAIN_REASONS = ("budget", "cone", "leaf", "flat")
 """Why a verdict stays uncertain: the cell/depth/generator ``budget`` ran out; a root
 ``cone`` was not pointed (pieces touching along a line) even after halving; an open
 ``leaf`` cell gave no confirmed witness; a ``flat`` (coplanar) configuration the 2-D
-proof of :mod:`visibility.planar` left open (collinear, or no confirmed witness)."""
+proof of :mod:`raypath.visibility.planar` left open (collinear, or no confirmed witness)."""
 
 
 @dataclass(frozen=True)
@@ -358,7 +358,7 @@ class VisibilityScene:
     ----------
     scene
         Any object with ``vertices``, ``triangles``, ``faces``, ``wedges``,
-        ``raycaster`` and ``scale`` (a :class:`simulator.scene.Scene`).
+        ``raycaster`` and ``scale`` (a :class:`raypath.simulator.scene.model.Scene`).
     options : ExactOptions
     """
 
@@ -411,7 +411,7 @@ class VisibilityScene:
         """Closed (watertight) triangle patches: their inside side and convex hull planes."""
         from scipy.spatial import ConvexHull, QhullError
 
-        from visibility.mesh import connected_labels
+        from raypath.visibility.mesh import connected_labels
 
         sc = self.scene
         n_tri = len(sc.triangles)
@@ -1209,7 +1209,7 @@ def prove(vs: VisibilityScene, subs: list[SubPair], a: int, b: int,
     for sp in subs:
         planes = _hull_planes(np.concatenate([sp.a, sp.b]), vs.tol)
         if planes is None:   # flat: all connecting segments in one plane, decided in 2-D
-            from visibility.planar import flat_visibility
+            from raypath.visibility.planar import flat_visibility
 
             status, witness = flat_visibility(vs, sp, exclude, fa, fb)
             if status == Status.VISIBLE:

@@ -13,23 +13,23 @@ The graph is **lossless**: every arc whose existence is not disproved is kept.
 Each arc carries its status: ``VISIBLE`` arcs have a witness segment confirmed by
 ray casting; ``UNCERTAIN`` arcs (the exact test ran out of budget) are kept
 without one. Missing arcs were disproved by a degenerate-input rule or by the
-line-space proof of :mod:`visibility.exact`; the statistics count both.
+line-space proof of :mod:`raypath.visibility.exact`; the statistics count both.
 
 Build (:func:`build_graph`):
 
 1. side rules, vectorised over all node pairs: B must have a vertex strictly in
    front of A on the departure side and A in front of B on the arrival side,
-   wedges in each other's free regions (:mod:`visibility.exact` rules);
+   wedges in each other's free regions (:mod:`raypath.visibility.exact` rules);
 2. witness sampling, vectorised: segments between stored sample points of both
    nodes that satisfy the side rules, ray cast in large batches;
-3. the exact test (:func:`visibility.exact.pair_visibility`: more samples, then
+3. the exact test (:func:`raypath.visibility.exact.pair_visibility`: more samples, then
    the line-space proof) for the pairs still without a witness, spread over
    worker processes.
 
 Visibility is symmetric, so each unordered pair is decided once and stored in
 both directions (the witness reversed). Storage is sparse (sorted arc arrays with
 a CSR index over ``(node, side)``); this module never opens a file (the on-disk
-cache lives in :mod:`simulator.io.visibility_cache`).
+cache lives in :mod:`raypath.simulator.io.visibility_cache`).
 """
 
 from __future__ import annotations
@@ -43,8 +43,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from visibility.exact import (UNCERTAIN_REASONS, ExactOptions, Status, VisibilityScene,
-                              pair_visibility, point_visibility)
+from raypath.visibility.exact import (UNCERTAIN_REASONS, ExactOptions, Status, VisibilityScene,
+                                      pair_visibility, point_visibility)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -209,14 +209,14 @@ class VisibilityGraph:
 
 # ------------------------------------------------------------------ build
 def build_graph(scene, options: GraphOptions = GraphOptions(), progress=None) -> VisibilityGraph:
-    """Build the visibility graph of ``scene`` (a :class:`simulator.scene.Scene`).
+    """Build the visibility graph of ``scene`` (a :class:`raypath.simulator.scene.model.Scene`).
 
     Statistics (``graph.stats``): ``nodes``, ``faces``, ``wedges``, ``node_pairs``
     (ordered node pairs with sides, the brute-force count), ``side_rule_pairs``
     (unordered pairs left after the side rules), ``witnessed_by_sampling``,
     ``exact_tested``, ``visible``, ``uncertain``, ``invisible_rule``,
     ``invisible_proven`` (unordered pairs with sides), ``uncertain_reasons`` (uncertain
-    pairs by :data:`visibility.exact.UNCERTAIN_REASONS`), ``arcs`` and ``arcs_by_type``
+    pairs by :data:`raypath.visibility.exact.UNCERTAIN_REASONS`), ``arcs`` and ``arcs_by_type``
     (directed), ``density`` (directed arcs / ordered pairs with sides),
     ``build_seconds``, ``seconds_per_pair``, ``proof_cells``.
     """
@@ -400,7 +400,7 @@ def _single_occluder_proofs(vs: VisibilityScene, rows) -> npt.NDArray[np.bool_]:
     those points span the footprint of conv(A) x conv(B) on the plane (the lines
     of these segments generate the cone of all lines from A to B), and a convex
     footprint inside a convex O means every segment crosses O's interior. This is
-    the line-space rejection test of :mod:`visibility.exact` for one occluder at
+    the line-space rejection test of :mod:`raypath.visibility.exact` for one occluder at
     the root cell, evaluated for many pairs at once.
     """
     a, sa, b, sb = rows
@@ -657,7 +657,7 @@ class PointVisibility:
 
 def visible_from_point(vs: VisibilityScene, point: npt.ArrayLike, samples: int = 12,
                        wedges: bool = True) -> PointVisibility:
-    """The faces and wedges that ``point`` (3,) [m] sees (exact, see :mod:`visibility.exact`).
+    """The faces and wedges that ``point`` (3,) [m] sees (exact, see :mod:`raypath.visibility.exact`).
 
     Vectorised sampling first (rays to stored node samples), then the exact
     point-to-node test for the nodes without a sampled witness. ``wedges=False``

@@ -10,11 +10,11 @@ Kernels
 -------
 :func:`clip_occluders`
     Shaft culling and clipping of candidate occluder pieces to the region between
-    the two primitives (:meth:`visibility.exact.VisibilityScene.occluders`).
+    the two primitives (:meth:`raypath.visibility.exact.VisibilityScene.occluders`).
 :func:`cell_candidates`
     Witness candidates inside a line-space cell: for fixed probe points on one
     piece, the part of the other piece whose joining lines satisfy every split
-    constraint (:meth:`visibility.exact._Prover._candidates_in_cell`).
+    constraint (:meth:`raypath.visibility.exact._Prover._candidates_in_cell`).
 :func:`interior_direction`
     Perceptron iterations for a direction strictly inside a cone.
 """
@@ -68,7 +68,7 @@ def _clip_plane(poly, n, normal, offset, tol, out):
     """Part of convex poly[:n] (polygon, or segment n = 2) in ``normal . x >= offset``.
 
     Float classification with the band ``tol`` counted as on the plane (the
-    ``exact=False`` rule of :func:`visibility.exact.clip_polygon`). Writes into
+    ``exact=False`` rule of :func:`raypath.visibility.exact.clip_polygon`). Writes into
     ``out`` and returns the vertex count.
     """
     d = np.empty(n)
@@ -393,7 +393,7 @@ def candidate_adjacent_pairs(tight, P, N, need):
 def closest_hits(o, d, t_min, t_max, a, e1, e2):
     """Brute-force float64 closest hit of each ray against every triangle.
 
-    The Moller-Trumbore arithmetic of :meth:`visibility.raycast.RayCaster._barycentric`
+    The Moller-Trumbore arithmetic of :meth:`raypath.visibility.raycast.RayCaster._barycentric`
     in the same order (so the same rounding), without the (rays x triangles)
     temporaries. Returns ``(t, tri, u, v)``; ``tri`` is -1 and ``t`` inf where no
     triangle is hit with ``t_min < t < t_max``; the first triangle wins ties.

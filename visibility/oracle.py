@@ -1,6 +1,6 @@
 """Aggressive (lossy) visibility oracle: face-face arcs marked by launched rays.
 
-A fast approximate alternative to the exact graph of :mod:`visibility.graph`,
+A fast approximate alternative to the exact graph of :mod:`raypath.visibility.graph`,
 offered only as an explicit choice: rays are launched from sample points of
 every face side (cosine-weighted about the side's normal) and the first face each
 ray hits gets an arc, with the ray's segment as its witness. Every arc it keeps is
@@ -21,9 +21,9 @@ import time
 
 import numpy as np
 
-from visibility.exact import VisibilityScene
-from visibility.graph import GRAPH_FORMAT, VisibilityGraph, _side_rule_pairs, node_samples
-from visibility.raycast import END_OFFSET
+from raypath.visibility.exact import VisibilityScene
+from raypath.visibility.graph import GRAPH_FORMAT, VisibilityGraph, _side_rule_pairs, node_samples
+from raypath.visibility.raycast import END_OFFSET
 
 
 def oracle_graph(scene, rays_per_side: int = 2000, seed: int = 0) -> VisibilityGraph:
@@ -31,7 +31,7 @@ def oracle_graph(scene, rays_per_side: int = 2000, seed: int = 0) -> VisibilityG
 
     Parameters
     ----------
-    scene : simulator.scene.Scene
+    scene : raypath.simulator.scene.model.Scene
     rays_per_side : int
         Rays launched from each side of each face.
     seed : int

@@ -3,7 +3,7 @@
 Two coplanar segments (parallel or meeting wedge edges) or a point and a segment
 span only one plane ``Pi``; the lines joining them form a degenerate (measure
 zero) set of 3-D line space, on which the 6-D subtraction of
-:mod:`visibility.exact` proves nothing. Inside ``Pi`` the question is 2-D and is
+:mod:`raypath.visibility.exact` proves nothing. Inside ``Pi`` the question is 2-D and is
 decided exactly here:
 
 1. **Occluders in the plane.** A convex occluder piece that crosses ``Pi``
@@ -27,7 +27,7 @@ decided exactly here:
    intersections of two open half-planes, and the cone is subtracted from
    convex piece by convex piece.
 4. **Verdict.** Nothing left (up to slivers thinner than ``side_tolerance``, the
-   regularisation of :mod:`visibility.exact`): ``INVISIBLE_PROVEN``. Otherwise
+   regularisation of :mod:`raypath.visibility.exact`): ``INVISIBLE_PROVEN``. Otherwise
    lines from the largest remaining pieces give candidate segments, ray cast: a
    free one is the witness (``VISIBLE``); none: ``UNCERTAIN``.
 
@@ -217,9 +217,9 @@ def subtract(region: FloatArray, blockers: list[tuple[float, FloatArray, float, 
 def flat_visibility(vs, sp, exclude: tuple[int, ...], face_a: int, face_b: int):
     """Exact verdict for a flat sub-pair (see the module docstring).
 
-    Returns ``(status, witness)`` with ``status`` a :class:`visibility.exact.Status`.
+    Returns ``(status, witness)`` with ``status`` a :class:`raypath.visibility.exact.Status`.
     """
-    from visibility.exact import Status
+    from raypath.visibility.exact import Status
 
     pts3 = np.concatenate([sp.a, sp.b])
     frame = plane_frame(pts3, vs.tol)
@@ -333,7 +333,7 @@ def _ends(L: FloatArray, A: FloatArray, line_a: FloatArray, line_b: FloatArray):
 
 def _touches(a: FloatArray, b: FloatArray, poly: FloatArray, tol: float) -> bool:
     """Whether the 2-D segment a-b comes within tol of an in-plane convex polygon (k, 2)."""
-    from visibility.exact import _clip_float
+    from raypath.visibility.exact import _clip_float
 
     seg = np.column_stack([np.stack([a, b]), np.zeros(2)])
     k = len(poly)

@@ -18,7 +18,7 @@ and the n-face lies at angle ``n * pi``. ``nn`` is the n-face normal pointing in
 the exterior sector.
 
 Which sector is free space: for a triangle in a closed patch (a watertight body,
-made outward-oriented by :func:`visibility.mesh.orient_consistently`) the free side
+made outward-oriented by :func:`raypath.visibility.mesh.orient_consistently`) the free side
 is the side its normal points to; a triangle of an open surface has free space on
 both sides. A sector is solid only if both bounding triangles are in closed patches
 and neither normal points into it.
@@ -32,7 +32,7 @@ from functools import cached_property
 import numpy as np
 import numpy.typing as npt
 
-from visibility.mesh import EdgeTopology, connected_labels, triangle_normals
+from raypath.visibility.mesh import EdgeTopology, connected_labels, triangle_normals
 
 IntArray = npt.NDArray[np.int64]
 FloatArray = npt.NDArray[np.float64]

@@ -255,7 +255,7 @@ class RayCaster:
         return hits, confirmed
 
     def _numpy_closest(self, o, d, t_min, t_max) -> RayHits:
-        from visibility import kernels
+        from raypath.visibility import kernels
 
         if kernels.ENABLED and len(o):   # the same arithmetic, compiled
             best, best_tri, best_u, best_v = kernels.closest_hits(

@@ -1,4 +1,4 @@
-"""Reader of antenna pattern tables (CSV) into :class:`physics.antennas.TablePattern`.
+"""Reader of antenna pattern tables (CSV) into :class:`raypath.physics.antennas.TablePattern`.
 
 Format: lines starting with ``#`` are comments; a header line names the columns
 ``theta_deg, phi_deg, gain_theta_dbi, gain_phi_dbi`` and optionally
@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from physics.antennas import TablePattern
-from simulator.errors import RaypathError
+from raypath.physics.antennas import TablePattern
+from raypath.simulator.errors import RaypathError
 
 REQUIRED = ("theta_deg", "phi_deg", "gain_theta_dbi", "gain_phi_dbi")
 

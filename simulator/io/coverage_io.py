@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from simulator.coverage import CoverageMap
-from simulator.io.files import json_compatible, write_atomic
+from raypath.simulator.coverage.solver import CoverageMap
+from raypath.simulator.io.files import json_compatible, write_atomic
 
 
 def coverage_npz_bytes(cmap: CoverageMap) -> bytes:

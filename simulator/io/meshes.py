@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from physics.materials import SurfaceMaterial, UnknownMaterialError, get_material
-from simulator.errors import SceneError
-from simulator.scene import MeshObject
+from raypath.physics.materials import SurfaceMaterial, UnknownMaterialError, get_material
+from raypath.simulator.errors import SceneError
+from raypath.simulator.scene.model import MeshObject
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".glb", ".gltf", ".off")
 """File suffixes read as plain meshes."""

@@ -21,11 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from physics.materials import (DEFAULT_THICKNESS_M, ConstantMaterial, MaterialParameterError,
-                               SurfaceMaterial, UnknownMaterialError, get_material)
-from simulator.errors import SceneError
-from simulator.io.meshes import read_triangles
-from simulator.scene import MeshObject
+from raypath.physics.materials import (DEFAULT_THICKNESS_M, ConstantMaterial,
+                                       MaterialParameterError, SurfaceMaterial,
+                                       UnknownMaterialError, get_material)
+from raypath.simulator.errors import SceneError
+from raypath.simulator.io.meshes import read_triangles
+from raypath.simulator.scene.model import MeshObject
 
 _SHAPE_TYPES = ("ply", "obj", "stl", "rectangle", "cube")
 
@@ -77,7 +78,7 @@ def load_mitsuba_objects(path: Path, progress=None) -> tuple[list[MeshObject], l
             v = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], dtype=np.float64)
             t = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int64)
         else:  # cube
-            from simulator.shapes import box_mesh
+            from raypath.simulator.scene.shapes import box_mesh
             v, t = box_mesh(np.array([-1.0, -1.0, -1.0]), np.array([1.0, 1.0, 1.0]))
         v = v @ transform[:3, :3].T + transform[:3, 3]
         if np.linalg.det(transform[:3, :3]) < 0:

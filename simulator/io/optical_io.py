@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from simulator.errors import RaypathError
-from simulator.io.files import json_compatible, write_atomic
-from simulator.optical import ImpulseResponse
+from raypath.simulator.errors import RaypathError
+from raypath.simulator.io.files import json_compatible, write_atomic
+from raypath.simulator.optical.solver import ImpulseResponse
 
 
 class PulseFileError(RaypathError, ValueError):

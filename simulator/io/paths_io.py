@@ -1,4 +1,4 @@
-"""Writers (and a JSON reader) for :class:`simulator.pathset.PathSet`.
+"""Writers (and a JSON reader) for :class:`raypath.simulator.paths.pathset.PathSet`.
 
 JSON (small results)::
 
@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from simulator.io.files import json_compatible
-from simulator.pathset import PathSet
+from raypath.simulator.io.files import json_compatible
+from raypath.simulator.paths.pathset import PathSet
 
 ARRAY_FIELDS = ("transmitter", "receivers", "rx", "num_interactions", "types", "primitives",
                 "interaction_mask", "vertices", "length_m", "delay_s", "a", "jones",
@@ -96,7 +96,7 @@ def write_paths(ps: PathSet, path: str | Path) -> None:
     """Write by suffix: ``.json``, ``.npz`` or ``.csv``."""
     suffix = Path(path).suffix.lower()
     if suffix not in WRITERS:
-        from simulator.errors import RaypathError
+        from raypath.simulator.errors import RaypathError
 
         raise RaypathError(f"unknown output format {suffix!r} for {path}; use "
                            f"{', '.join(WRITERS)}")
@@ -105,7 +105,7 @@ def write_paths(ps: PathSet, path: str | Path) -> None:
 
 def read_points_csv(path: str | Path) -> np.ndarray:
     """Receiver points from a CSV of x,y,z rows [m] (an optional header line is skipped)."""
-    from simulator.errors import RaypathError
+    from raypath.simulator.errors import RaypathError
 
     rows = []
     text = Path(path).read_text().splitlines()

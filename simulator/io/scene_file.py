@@ -37,12 +37,12 @@ from typing import Any
 
 import numpy as np
 
-from physics.materials import (MaterialParameterError, SurfaceMaterial, UnknownMaterialError,
-                               material_from_spec)
-from simulator.errors import SceneError
-from simulator.io.meshes import read_triangles
-from simulator.scene import Device, MeshObject
-from simulator.shapes import BOX_SIDES, box_mesh, cylinder_mesh, quad_mesh
+from raypath.physics.materials import (MaterialParameterError, SurfaceMaterial,
+                                       UnknownMaterialError, material_from_spec)
+from raypath.simulator.errors import SceneError
+from raypath.simulator.io.meshes import read_triangles
+from raypath.simulator.scene.model import Device, MeshObject
+from raypath.simulator.scene.shapes import BOX_SIDES, box_mesh, cylinder_mesh, quad_mesh
 
 SCENE_FILE_SUFFIXES = (".yaml", ".yml", ".json")
 

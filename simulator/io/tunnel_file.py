@@ -1,4 +1,4 @@
-"""Tunnel descriptions (YAML or JSON) -> :class:`visibility.tunnel_geometry.Tunnel`.
+"""Tunnel descriptions (YAML or JSON) -> :class:`raypath.visibility.tunnel_geometry.Tunnel`.
 
 Format (lengths in metres, angles in degrees)::
 
@@ -12,7 +12,7 @@ Format (lengths in metres, angles in degrees)::
         - {kind: curved, radius: 500, angle_deg: 30, turn: left}
       materials: {walls: itu_concrete, floor: itu_concrete, ceiling: itu_concrete}
       # each material: an ITU name, {eps_r: 5, sigma: 0.01}, or any form that
-      # physics.materials.material_from_spec accepts; a single name or spec for all
+      # raypath.physics.materials.material_from_spec accepts; a single name or spec for all
     objects: [...]                          # optional: a facetted mesh of the same
                                             # tunnel for the mesh-based solvers
 
@@ -31,12 +31,13 @@ from typing import Any
 
 import numpy as np
 
-from physics.materials import MaterialParameterError, UnknownMaterialError, material_from_spec
-from simulator.errors import SceneError
-from simulator.io.scene_file import read_description
-from visibility.tunnel_geometry import (CircularProfile, CurvedSection, RectangularProfile,
-                                        StraightSection, Tunnel, TunnelGeometryError,
-                                        build_tunnel)
+from raypath.physics.materials import (MaterialParameterError, UnknownMaterialError,
+                                       material_from_spec)
+from raypath.simulator.errors import SceneError
+from raypath.simulator.io.scene_file import read_description
+from raypath.visibility.tunnel_geometry import (CircularProfile, CurvedSection,
+                                                RectangularProfile, StraightSection, Tunnel,
+                                                TunnelGeometryError, build_tunnel)
 
 __all__ = ["load_tunnel", "tunnel_from_description", "resolve_tunnel"]
 
@@ -45,7 +46,7 @@ _ROLES = ("walls", "floor", "ceiling")
 
 def resolve_tunnel(spec: str | os.PathLike) -> Path:
     """A tunnel file path, or the name of a shipped scene (``tunnel_straight_rect``)."""
-    from simulator.io import SCENES_DIR
+    from raypath.simulator.io.scenes import SCENES_DIR
 
     path = Path(spec)
     if path.is_file():
@@ -62,7 +63,7 @@ def resolve_tunnel(spec: str | os.PathLike) -> Path:
 def load_tunnel(spec: str | os.PathLike) -> tuple[Tunnel, dict[str, Any]]:
     """Load a tunnel description; returns the tunnel and ``{name, description, warnings}``.
 
-    Raises :class:`simulator.errors.SceneError` with one line for any bad input.
+    Raises :class:`raypath.simulator.errors.SceneError` with one line for any bad input.
     """
     path = resolve_tunnel(spec)
     data = read_description(path)

@@ -1,8 +1,8 @@
 """Writers for tunnel results: paths JSON, received power along the axis, CIR, plot, mesh.
 
 - ``paths.json``: the deterministic solver's schema (written by
-  :func:`simulator.io.paths_io.pathset_to_json` from
-  :meth:`simulator.tunnel.TunnelPaths.to_pathset`).
+  :func:`raypath.simulator.io.paths_io.pathset_to_json` from
+  :meth:`raypath.simulator.tunnel.solver.TunnelPaths.to_pathset`).
 - ``axis_power.csv``: columns ``distance_m`` (arc length along the tunnel axis
   from the transmitter's axial position to the receiver's [m], negative behind
   the transmitter) and ``path_gain_db`` (``10 log10 |sum a|^2`` [dB], ``nan``
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from simulator.io.files import json_compatible, write_atomic
+from raypath.simulator.io.files import json_compatible, write_atomic
 
 __all__ = ["axis_distance_m", "write_tunnel_results", "write_tunnel_mesh", "axis_csv_text",
            "cir_csv_text"]
@@ -62,7 +62,7 @@ def cir_csv_text(paths, a: np.ndarray, rx_index: int) -> str:
 def write_tunnel_results(out_dir: str | Path, paths, frequency_hz: float, polarization: str,
                          cir_rx: int, metadata: dict | None = None) -> dict[str, Path]:
     """Write paths.json, axis_power.csv, cir.csv and tunnel.png into ``out_dir``."""
-    from simulator.io.paths_io import pathset_to_json
+    from raypath.simulator.io.paths_io import pathset_to_json
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -87,7 +87,7 @@ def _plot(path: Path, paths, a, dist, gain_db, f, pol, cir_rx) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from physics.materials import SPEED_OF_LIGHT
+    from raypath.physics.materials import SPEED_OF_LIGHT
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
     lam = SPEED_OF_LIGHT / f
@@ -120,7 +120,7 @@ def write_tunnel_mesh(tunnel, path: str | Path, facets: int = 32,
     """Write a facetted mesh of the tunnel walls (PLY, normals into the air)."""
     import trimesh
 
-    from visibility.tunnel_geometry import tunnel_mesh
+    from raypath.visibility.tunnel_geometry import tunnel_mesh
 
     v, t, _, _ = tunnel_mesh(tunnel, facets, max_angle_deg)
     mesh = trimesh.Trimesh(v, t, process=False)

@@ -1,6 +1,6 @@
 """On-disk storage of visibility graphs: npz files keyed by scene content and build options.
 
-A graph file holds the arc arrays of :class:`visibility.graph.VisibilityGraph` plus a
+A graph file holds the arc arrays of :class:`raypath.visibility.graph.VisibilityGraph` plus a
 JSON header (format version, scene content hash, build options, statistics). The
 cache (:func:`cached_graph`) names files by a key derived from the scene's content
 hash and ``GraphOptions.key()``, so a changed scene or changed options never load a
@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from simulator.errors import RaypathError
-from simulator.io.files import json_compatible, write_atomic
-from visibility.graph import GRAPH_FORMAT, GraphOptions, VisibilityGraph, build_graph
+from raypath.simulator.errors import RaypathError
+from raypath.simulator.io.files import json_compatible, write_atomic
+from raypath.visibility.graph import GRAPH_FORMAT, GraphOptions, VisibilityGraph, build_graph
 
 CACHE_ENV = "RAYPATH_CACHE_DIR"
 """Environment variable naming the cache folder (default ``~/.cache/raypath``)."""

@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from physics.antennas import PATTERNS, Antenna
-from simulator.errors import RaypathError
-from simulator.io.antenna_table import read_pattern_table
-from simulator.io.files import json_compatible, write_atomic
+from raypath.physics.antennas import PATTERNS, Antenna
+from raypath.simulator.errors import RaypathError
+from raypath.simulator.io.antenna_table import read_pattern_table
+from raypath.simulator.io.files import json_compatible, write_atomic
 
 RADAR_KEYS = ("track", "step_m", "band_hz", "points", "baseline_m", "antenna", "boresight")
 

@@ -1,0 +1,1 @@
+"""raypath: radio and optical-wireless propagation simulator."""

@@ -1,0 +1,42 @@
+"""``raypath info SCENE``: counts, materials, bounds and content hash of a scene."""
+
+from __future__ import annotations
+
+import json
+
+import typer
+from rich.table import Table
+
+from raypath.cli.common import load_scene_cli, out_console, user_errors
+
+
+def info(scene: str = typer.Argument(..., help="Scene file, shipped scene name, or sionna:NAME."),
+         as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON.")) -> None:
+    """Print triangles, faces, wedges, materials, bounds and the content hash of SCENE."""
+    with user_errors():
+        loaded = load_scene_cli(scene)
+        summary = loaded.summary()
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2))
+        return
+    lo, hi = summary["bounds_m"]
+    out_console.print(f"[bold]{summary['name']}[/]  hash {summary['content_hash']}")
+    out_console.print(f"triangles {summary['triangles']}  faces {summary['faces']}  "
+                      f"wedges {summary['wedges']}  objects {summary['objects']}")
+    if summary["wedge_n_histogram"]:
+        hist = ", ".join(f"n={k}: {v}" for k, v in summary["wedge_n_histogram"].items())
+        out_console.print(f"wedge exterior angles (n*pi): {hist}")
+    out_console.print("bounds \\[m]  min (" + ", ".join(f"{x:.3f}" for x in lo) + ")  max ("
+                      + ", ".join(f"{x:.3f}" for x in hi) + ")")
+    table = Table(title=f"materials ({summary['material_table']})", title_justify="left")
+    table.add_column("material")
+    table.add_column("triangles", justify="right")
+    table.add_column("thickness \\[m]", justify="right")
+    for m in summary["materials"]:
+        table.add_row(m["name"], str(m["triangles"]), f"{m['thickness_m']:g}")
+    out_console.print(table)
+    for d in ("transmitters", "receivers"):
+        if summary[d]:
+            out_console.print(f"{d}: {', '.join(summary[d])}")
+    for w in summary["warnings"]:
+        out_console.print(f"[yellow]warning:[/] {w}", highlight=False)

@@ -1,0 +1,139 @@
+"""``raypath radar SCENE``: an ultra-wideband radar moved along a track, B-scan PNG + npz.
+
+Example::
+
+    raypath radar radar_wall --track=-1.2,-0.15,1:1.2,-0.15,1 --step 0.05 --band 1e9:4e9 \\
+        --points 1024 --move person:0,0.05,0 --out radar-out
+
+Defaults come from the scene's ``radar:`` block (see ``simulator/io/wideband_io.py``),
+then from the options. Writes ``bscan.npz`` and ``bscan.png``; with ``--move
+NAME:DX,DY,DZ`` also the acquisition with that object moved (``moved.npz/png``) and
+the background-subtracted B-scan (``difference.npz/png``: moved minus original).
+Paths: 3 reflections, 2 transmissions, depth 5 (the first target-wall ghost),
+graph pruning, exact multilayer walls, unless the order flags say otherwise.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from raypath.cli.cir import (DiffractionModel, LitRegion, MaxDepth, MaxDiffractions,
+                             MaxReflections, MaxTransmissions, Oversampling, PulseOption, Pruning,
+                             SurfaceModelOption, WindowOption, check_pulse, make_solver,
+                             parse_band)
+from raypath.cli.common import load_scene_cli, parse_vector, progress_bar, user_errors
+from raypath.simulator.errors import RaypathError
+
+
+def parse_track(text: str) -> tuple[list[float], list[float]]:
+    """``"X0,Y0,Z0:X1,Y1,Z1"`` -> the two ends [m]."""
+    parts = text.split(":")
+    if len(parts) != 2:
+        raise RaypathError(f"--track {text!r}: expected X0,Y0,Z0:X1,Y1,Z1 in metres")
+    return parse_vector(parts[0], "--track"), parse_vector(parts[1], "--track")
+
+
+def parse_move(text: str) -> tuple[str, list[float]]:
+    """``"NAME:DX,DY,DZ"`` -> (object name, offset [m])."""
+    name, sep, offset = text.rpartition(":")
+    if not sep or not name:
+        raise RaypathError(f"--move {text!r}: expected OBJECT:DX,DY,DZ (metres)")
+    return name, parse_vector(offset, "--move")
+
+
+def radar(
+    scene: Annotated[str, typer.Argument(help="Scene file, shipped scene name, or sionna:NAME.")],
+    track: Annotated[str | None, typer.Option(
+        "--track", help="X0,Y0,Z0:X1,Y1,Z1 [m] (default: the scene's radar block).")] = None,
+    step: Annotated[float | None, typer.Option("--step", help="Step along the track [m].")] = None,
+    band: Annotated[str | None, typer.Option("--band", help="FMIN:FMAX [Hz].")] = None,
+    points: Annotated[int | None, typer.Option("--points", help="Frequencies K.")] = None,
+    baseline: Annotated[float | None, typer.Option(
+        "--baseline", help="Tx-rx separation along the track [m] (0: monostatic).")] = None,
+    antenna: Annotated[str | None, typer.Option(
+        "--antenna", help="Pattern name or pattern table CSV (default: the scene's, else "
+                          "tr38901).")] = None,
+    boresight: Annotated[str | None, typer.Option(
+        "--boresight", help="Antenna pointing direction X,Y,Z (default: the scene's, else "
+                            "0,1,0).")] = None,
+    pulse: PulseOption = "gaussian",
+    window: WindowOption = "hann",
+    oversampling: Oversampling = 1,
+    move: Annotated[str | None, typer.Option(
+        "--move", help="OBJECT:DX,DY,DZ: a second acquisition with that object moved [m], and "
+                       "the background-subtracted B-scan.")] = None,
+    max_delay: Annotated[float | None, typer.Option(
+        "--max-delay", help="Longest delay shown in the PNGs [s] (npz: all).")] = None,
+    max_reflections: MaxReflections = 3,
+    max_transmissions: MaxTransmissions = 2,
+    max_depth: MaxDepth = 5,
+    max_diffractions: MaxDiffractions = 0,
+    lit_region: LitRegion = True,
+    diffraction_model: DiffractionModel = "luebbers",
+    pruning: Pruning = "graph",
+    surface_model: SurfaceModelOption = "multilayer",
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("radar-out"),
+) -> None:
+    """B-scan of a (quasi-)monostatic UWB radar along a track: bscan.npz, bscan.png."""
+    import numpy as np
+
+    from raypath.simulator.wideband import radar as rd
+    from raypath.simulator.io.scenes import resolve_scene
+    from raypath.simulator.io.wideband_io import antenna_from_spec, radar_block, write_bscan
+
+    with user_errors():
+        check_pulse(pulse, window, oversampling)
+        moved = parse_move(move) if move else None
+        solver = make_solver(max_reflections, max_transmissions, max_depth, max_diffractions,
+                             lit_region, diffraction_model, pruning, surface_model)
+        loaded = load_scene_cli(scene)
+        block = radar_block(loaded)
+        if track is not None:
+            start, end = parse_track(track)
+        elif "track" in block:
+            start, end = block["track"]
+        else:
+            raise RaypathError("give --track X0,Y0,Z0:X1,Y1,Z1 (the scene has no radar track)")
+        step_m = float(step if step is not None else block.get("step_m", 0.05))
+        lo_hi = block.get("band_hz", [1e9, 4e9])
+        band_text = band if band is not None else f"{float(lo_hi[0])!r}:{float(lo_hi[1])!r}"
+        freqs = parse_band(band_text, int(points if points is not None
+                                          else block.get("points", 1024)))
+        base_dir = resolve_scene(scene).parent if not scene.startswith("sionna:") else None
+        ant = antenna_from_spec(antenna if antenna is not None
+                                else block.get("antenna", "tr38901"), base_dir)
+        b = (parse_vector(boresight, "--boresight") if boresight is not None
+             else [float(v) for v in block.get("boresight", [0.0, 1.0, 0.0])])
+        positions = rd.track_positions(start, end, step_m)
+        config = rd.Radar(np.asarray(freqs), antenna=ant, boresight=tuple(b),
+                          baseline_m=float(baseline if baseline is not None
+                                           else block.get("baseline_m", 0.0)),
+                          pulse=pulse, window_name=window, oversampling=oversampling,
+                          solver=solver)
+        scenes = [("bscan", loaded)]
+        if moved:
+            scenes.append(("moved", rd.moved_scene(loaded, *moved)))
+        scans = {}
+        for stem, sc in scenes:
+            with progress_bar(f"radar in {sc.name} ({stem})") as bar:
+                scans[stem] = rd.acquire(sc, config, positions, progress=bar)
+        files = []
+        try:
+            for stem, scan in scans.items():
+                files += write_bscan(scan, out, stem, f"B-scan of {loaded.name} ({stem})",
+                                     max_delay).values()
+            if moved:
+                diff = rd.subtract(scans["moved"], scans["bscan"])
+                files += write_bscan(diff, out, "difference",
+                                     f"{loaded.name}: {moved[0]} moved by {moved[1]} m, "
+                                     f"background subtracted", max_delay).values()
+        except OSError as exc:
+            raise RaypathError(f"--out {str(out)!r}: cannot write ({exc.strerror or exc})") from None
+    for w in scans["bscan"].metadata["warnings"]:
+        typer.echo(f"warning: {w}", err=True)
+    typer.echo(f"{len(positions)} positions, {len(freqs)} frequencies, paths per position "
+               f"{int(scans['bscan'].num_paths.min())}-{int(scans['bscan'].num_paths.max())}; "
+               f"wrote " + ", ".join(str(p) for p in files))

@@ -1,0 +1,23 @@
+"""``raypath serve``: the HTTP API under uvicorn."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def serve(host: str = typer.Option("127.0.0.1", help="Address to listen on."),
+          port: int = typer.Option(8000, help="TCP port."),
+          data_dir: Path = typer.Option(Path("raypath-data"), "--data-dir",
+                                        help="Job store, scenes and results (created if missing)."),
+          workers: int = typer.Option(None, help="Jobs run at once (default RAYPATH_WORKERS or 1).")
+          ) -> None:
+    """Serve the raypath HTTP API (see README: endpoints, limits and their variables)."""
+    import uvicorn
+
+    from raypath.api.app import create_app
+    from raypath.api.settings import Settings
+
+    app = create_app(Settings.from_env(data_dir, workers=workers))
+    uvicorn.run(app, host=host, port=port, log_level="info")

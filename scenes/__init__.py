@@ -1,0 +1,1 @@
+"""Example scenes shipped with raypath as package data (YAML scenes, meshes, pattern tables)."""

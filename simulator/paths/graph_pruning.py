@@ -1,0 +1,121 @@
+"""Candidate generation pruned by the visibility graph (and the image-source beams).
+
+:class:`GraphPruned` expands the same sequence tree as the generators of
+:mod:`raypath.simulator.paths.candidates` and keeps a child face only if
+
+- at the first level, the transmitter sees the face or wedge (exact from-point
+  visibility, :func:`raypath.visibility.graph.visible_from_point`);
+- deeper, the visibility graph has an arc from the parent node, leaving from the
+  side the ray leaves on (either side for a face after a diffraction, where no
+  image source fixes it; side 0 for a wedge), to the child. The ray leaves the parent on the side
+  opposite its image source (for a reflection the image is mirrored behind the
+  face; for a transmission the source side is where the ray came from);
+- and the child passes the image-beam test of :class:`BeamPruned`.
+
+Every removed child is one that no valid path can use (the graph is lossless and
+the beam test conservative), so the path set is that of brute force; the tests in
+``tests/test_visibility_paths.py`` compare all three modes.
+
+Use :func:`graph_path_solver` to get a configured :class:`raypath.simulator.paths.solver.PathSolver`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from raypath.simulator.paths.candidates import BeamPruned, CandidateGroup, FaceGeometry
+from raypath.visibility.exact import VisibilityScene
+from raypath.visibility.graph import GraphOptions, VisibilityGraph, visible_from_point
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class GraphPruned(BeamPruned):
+    """Brute force minus children the graph or the beam proves unreachable.
+
+    Parameters
+    ----------
+    graph : VisibilityGraph
+        Graph of the scene the solver traces.
+    scene
+        The same scene (for the from-point visibility of the transmitter).
+    beam : bool
+        Also apply the image-beam test (default True).
+    """
+
+    name = "graph"
+
+    def __init__(self, graph: VisibilityGraph, scene, beam: bool = True) -> None:
+        if graph.content_hash != scene.content_hash:
+            raise ValueError("the visibility graph was built for another scene")
+        self.graph = graph
+        self.scene = scene
+        self.beam = beam
+        self._vis = VisibilityScene(scene)
+        self._first: np.ndarray | None = None
+
+    def generate(self, geometry: FaceGeometry, source: FloatArray, max_num_reflections: int,
+                 max_num_transmissions: int, max_depth: int,
+                 max_num_diffractions: int = 0) -> list[CandidateGroup]:
+        seen = visible_from_point(self._vis, np.asarray(source, dtype=np.float64),
+                                  wedges=max_num_diffractions > 0)
+        self._first = seen.nodes        # faces and wedges (graph node ids)
+        return super().generate(geometry, source, max_num_reflections, max_num_transmissions,
+                                max_depth, max_num_diffractions)
+
+    def keep(self, geometry: FaceGeometry, last_face, images, parent, child) -> npt.NDArray[np.bool_]:
+        """Which (parent, child) rows to expand (``last_face``, ``images`` are per parent)."""
+        keep = (super().keep(geometry, last_face, images, parent, child) if self.beam
+                else np.ones(len(child), dtype=bool))
+        a_all = last_face[parent]
+        root = a_all < 0
+        if root.any():
+            keep[root] &= np.isin(child[root], self._first)
+        deep = np.flatnonzero(~root & keep)
+        if len(deep):
+            a = a_all[deep]
+            img = images[parent[deep]]
+            b = child[deep]
+            n_faces = self.graph.num_faces
+            face = a < n_faces
+            known = face & np.isfinite(img[:, 0])
+            af = np.where(face, a, 0)
+            h = np.einsum("ij,ij->i", np.where(known[:, None], img, 0.0),
+                          geometry.normal[af]) - geometry.offset[af]
+            leave = -np.sign(h).astype(np.int64)
+            # A face after a diffraction has no image source: it may be left from either side.
+            ok = np.where(known, (leave != 0) & self.graph.connected(
+                a, np.where(leave == 0, 1, leave), b), False)
+            unknown = face & ~known
+            if unknown.any():
+                ok[unknown] = (self.graph.connected(a[unknown], np.ones(unknown.sum(), np.int64),
+                                                    b[unknown])
+                               | self.graph.connected(a[unknown],
+                                                      -np.ones(unknown.sum(), np.int64),
+                                                      b[unknown]))
+            if (~face).any():               # wedges are left from their free region (side 0)
+                ok[~face] = self.graph.connected(a[~face], np.zeros((~face).sum(), np.int64),
+                                                 b[~face])
+            keep[deep] = ok
+        return keep
+
+
+def graph_path_solver(scene, graph: VisibilityGraph | None = None, *,
+                      options: GraphOptions = GraphOptions(), beam: bool = True, **solver_kwargs):
+    """A :class:`raypath.simulator.paths.solver.PathSolver` whose candidates are pruned by the graph.
+
+    ``graph`` defaults to the cached graph of the scene (built on first use, see
+    :func:`raypath.simulator.io.visibility_cache.cached_graph`). Other keyword arguments go
+    to ``PathSolver``.
+    """
+    from raypath.simulator.paths.solver import PathSolver
+
+    if graph is None:
+        from raypath.simulator.io.visibility_cache import cached_graph
+
+        graph, _ = cached_graph(scene, options)
+    solver = PathSolver(pruning="beam", **solver_kwargs)
+    solver.generator = GraphPruned(graph, scene, beam=beam)
+    solver.pruning = "graph" if beam else "graph_only"
+    return solver

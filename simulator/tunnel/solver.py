@@ -1,0 +1,520 @@
+"""Tunnel propagation: ray launching, reception spheres, exact-path refinement, ray tubes.
+
+Modules: this one holds the solver (:class:`TunnelSolver`); ray transport is in
+:mod:`raypath.simulator.tunnel.rays`, results and the physical stage in
+:mod:`raypath.simulator.tunnel.results`, the analytic geometry in
+:mod:`raypath.visibility.tunnel_geometry`.
+
+The engine needs no visibility graph (in a tunnel almost every wall sees every
+other one). It works in two stages, like the deterministic solver:
+
+Geometric stage (:class:`TunnelSolver`, frequency-free except for the optional
+power threshold)
+    1. Launch ``rays`` directions from the transmitter on a Hammersley set over
+       the sphere or a cone about the tunnel axis; trace them through the chain of
+       cells with specular reflections on the analytic walls up to
+       ``max_reflections`` (default 30) or until the product of reflection
+       powers falls below ``min_power_db`` relative to line of sight.
+    2. Reception: each receiver has a sphere of radius
+       ``sphere_factor * alpha * max(L, sigma)``, with ``alpha = sqrt(Omega / N)``
+       the angular spacing of the launch set [rad], ``L`` the unfolded length at
+       the closest approach [m] and ``sigma`` the largest singular value of the ray
+       tube's transverse Jacobian [m/rad] (``sigma = L`` in free space and between
+       planes; larger behind convex walls, so the sphere grows where rays spread).
+       Every ray segment that passes within it gives a candidate reflection
+       sequence; candidates are reduced to one per receiver, sequence and launch
+       direction bin.
+    3. Refinement: Levenberg-Marquardt on the launch direction (steps in polar
+       angle and azimuth about the tunnel axis at the transmitter, so that the ring
+       of near-solutions next to a line caustic is a coordinate line), tracing the
+       fixed sequence of analytic surfaces with ray differentials, until the miss
+       distance at the receiver is below ``tolerance * L``; candidates that do not
+       converge in ``max_iterations`` are discarded, and those that stopped within
+       ``1e-6 L`` of their receiver are counted (``stats["not_converged_close"]``)
+       and reported in ``stats["warnings"]``. Each converged path is traced
+       again freely (no forced sequence); it is kept only if that trace meets the
+       same walls in the same order and reaches the receiver before its next
+       reflection (so a path that leaves its surfaces, crosses a wall or exits the
+       tunnel is rejected). Duplicates (same receiver and sequence, lengths
+       within ``merge_tolerance_m`` and launch directions within the converged
+       band) are merged; paths are sorted by length.
+
+Physical stage (:meth:`TunnelPaths.coefficients`)
+    ``a = lambda / (4 pi) * (e_rx . M e_tx) * j^n_c / sqrt(|det J|)`` where ``M``
+    is the product of the 3x3 reflection operators
+    ``r_TE s s^T + r_TM p_r p_i^T`` (Sionna RT's bases, see
+    :mod:`raypath.physics.multilayer`), ``J`` the 2x2 transverse Jacobian of the
+    receiver position with respect to the launch direction [m^2/sr] (``L^2`` in
+    free space, so the line of sight gives ``lambda / (4 pi L)``), and ``n_c``
+    the number of caustics crossed (zeros of ``det J`` along the path; each adds
+    +pi/2 of phase for the exp(+j 2 pi f t) convention). At a receiver on a
+    caustic, ``det J -> 0``; the engine then uses ``max(|det J|, lambda L)``,
+    a diffraction-limited tube cross-section of one wavelength times the length
+    (a deliberate regularisation, not a uniform caustic asymptotic: it caps the
+    focusing gain at ``L / lambda`` in power and leaves every path whose tube is
+    wider than that exact), and flags such paths ``caustic``.
+
+Limits (measured in validation/README.md, "Tunnels"): between planar walls the ray
+sum is exact (straight rectangular tunnels agree with the image method to 0.1 dB and
+with Emslie's EH11 rates within 10 %). On curved walls every path is exact geometrical
+optics, but GO itself fails where the receiver lies inside the transverse caustic
+zone of the ray families: the far zone of a circular tunnel (transverse wavenumber
+``k_t a`` of 0.4-2.7 at 400-1000 m for a 2 m radius at 900 MHz: the sum is ~10 dB too
+strong and its slope 2.1 instead of the 2.65 dB/100 m of EH11) and the gallery rays of
+bends (V in a 200 m bend: 0.5 instead of 2.7 dB/100 m). In the circular tunnel the
+uniform field of the axial caustic (the ring integral of :mod:`raypath.simulator.tunnel.ring`)
+removes the ripple and most of the excess but not the slope: each ray of a near-axis
+ring stays TE or TM over all its bounces, so the ray sum decays at the TE and TM rates
+(each checked against the scalar mode sum), never at EH11's mean of the two, a
+vector-wave effect outside ray optics (validation/tunnel_caustics.py); the ring is
+therefore not part of the physical stage.
+
+Walls are half-spaces of their material (Fresnel coefficients of
+:func:`raypath.physics.multilayer.fresnel_coefficients`), as in the modal theory of
+tunnels [1]_ [2]_; a layer-stack material is applied as an exact multilayer
+with vacuum behind (:func:`raypath.physics.multilayer.stack_coefficients`).
+
+Antennas are isotropic; ``"V"`` radiates along theta-hat of the departure
+direction and receives along theta-hat of the arrival direction (the
+propagation direction at the receiver), ``"H"`` along phi-hat, so that the line
+of sight gives ``a = +lambda / (4 pi d)`` for both.
+
+References
+----------
+.. [1] A. G. Emslie, R. L. Lagace, P. F. Strong, "Theory of the propagation of
+   UHF radio waves in coal mine tunnels", IEEE Trans. Antennas Propag. 23(2),
+   192-205, 1975.
+.. [2] E. A. J. Marcatili, R. A. Schmeltzer, "Hollow metallic and dielectric
+   waveguides for long distance optical transmission and lasers", Bell Syst.
+   Tech. J. 43, 1783-1809, 1964.
+.. [3] H. Igehy, "Tracing ray differentials", SIGGRAPH 1999 (transfer of ray
+   differentials through reflections).
+.. [4] S. Y. Seidel, T. S. Rappaport, "Site-specific propagation prediction for
+   wireless in-building personal communication system design", IEEE Trans.
+   Veh. Technol. 43(4), 1994 (reception spheres).
+.. [5] R. G. Kouyoumjian, P. H. Pathak, Proc. IEEE 62(11), 1974 (caustic phase
+   jumps of geometrical optics).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import numpy.typing as npt
+
+from raypath.physics.materials import LayerStack
+from raypath.physics.multilayer import fresnel_coefficients, stack_coefficients
+from raypath.simulator.tunnel.results import Polarization, TunnelPaths, _readonly
+from raypath.simulator.tunnel.rays import (TunnelInputError, _basis, _Segments, _sigma_max,
+                                           _trace_free, _trace_sequence, hammersley_directions)
+from raypath.visibility.tunnel_geometry import Tunnel
+
+__all__ = ["TunnelSolver", "TunnelPaths", "TunnelInputError", "hammersley_directions",
+           "Polarization"]
+
+FloatArray = npt.NDArray[np.float64]
+Progress = Callable[[str, float], None]
+
+
+# -- the solver -------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TunnelSolver:
+    """Configured tunnel path solver; call it on a tunnel, a transmitter and receivers.
+
+    Parameters
+    ----------
+    max_reflections : int
+        Maximum number of reflections per path (default 30).
+    rays : int
+        Number of launched directions (Hammersley set).
+    cone_half_angle_deg : float or None
+        Launch cone half-angle about the tunnel axis at the transmitter [deg], in
+        both directions along the axis (None or 180: the whole sphere).
+    min_power_db : float or None
+        Stop a launched ray when the product of its reflection powers
+        ``(|r_TE|^2 + |r_TM|^2)/2`` falls below this [dB] (needs
+        ``threshold_frequency_hz`` in the call); None: no threshold.
+    sphere_factor : float
+        Reception sphere radius in units of ``alpha * max(L, sigma)`` (default 2.0).
+        Since every candidate is refined, a large sphere only costs refinements; it
+        makes any ray that lands in the right image cell count (the covering radius
+        of the Hammersley set is about 0.8 alpha). Completeness is set by the ray
+        density: a path of length L is found when some ray follows its reflection
+        sequence, which needs about one ray per wall-cell cross-section at distance
+        L, i.e. ``rays >~ Omega L^2 / (w h)`` (see validation/README.md).
+    tolerance : float
+        Convergence: miss distance below ``tolerance * L`` (default 1e-9).
+    max_iterations : int
+        Levenberg-Marquardt iterations per candidate (default 100; a receiver 1 um to
+        1 mm from a line caustic converges in about 15).
+    merge_tolerance_m : float
+        Paths of one receiver with the same sequence and lengths closer than this
+        [m] are one path (default 1e-6).
+    direction_bin : float
+        Candidates are kept one per receiver, reflection sequence and launch-direction
+        bin of ``direction_bin * alpha`` (default 30): several exact paths with one
+        sequence (possible on curved walls) are kept when their launch directions
+        are that far apart.
+    continuation : float
+        Each segment is tested against the reception spheres over its length plus
+        ``continuation`` times its length of straight continuation (default 1; 0
+        tests the segment only, the classical reception-sphere test).
+    """
+
+    max_reflections: int = 30
+    rays: int = 20000
+    cone_half_angle_deg: float | None = None
+    min_power_db: float | None = None
+    sphere_factor: float = 2.0
+    tolerance: float = 1e-9
+    max_iterations: int = 100
+    merge_tolerance_m: float = 1e-6
+    continuation: float = 1.0
+    direction_bin: float = 30.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.max_reflections, (int, np.integer)) and
+                0 <= self.max_reflections <= 200):
+            raise TunnelInputError(f"max_reflections must be an integer in [0, 200], "
+                                   f"got {self.max_reflections!r}")
+        if not (isinstance(self.rays, (int, np.integer)) and 1 <= self.rays <= 50_000_000):
+            raise TunnelInputError(f"rays must be an integer in [1, 5e7], got {self.rays!r}")
+        if not (self.sphere_factor > 0 and np.isfinite(self.sphere_factor)):
+            raise TunnelInputError("sphere_factor must be positive")
+
+    def __call__(self, tunnel: Tunnel, tx: npt.ArrayLike, receivers: npt.ArrayLike, *,
+                 threshold_frequency_hz: float | None = None,
+                 progress: Progress | None = None) -> TunnelPaths:
+        t_start = time.perf_counter()
+        tx = np.asarray(tx, dtype=np.float64).reshape(3)
+        rxs = np.atleast_2d(np.asarray(receivers, dtype=np.float64))
+        if rxs.ndim != 2 or rxs.shape[1] != 3 or rxs.shape[0] == 0:
+            raise TunnelInputError("receivers must be an (M, 3) array of positions, M >= 1")
+        _check_inside(tunnel, tx[None, :], "transmitter")
+        _check_inside(tunnel, rxs, "receiver")
+        report = progress or (lambda stage, frac: None)
+        stats: dict = {"rays": int(self.rays), "max_reflections": int(self.max_reflections)}
+
+        # 1. launch
+        loc = tunnel.locate(tx[None, :])
+        _, tangent = tunnel.axis_point(loc["s"])
+        half = np.pi if self.cone_half_angle_deg is None else np.radians(self.cone_half_angle_deg)
+        if half >= np.pi - 1e-12:
+            dirs, omega = hammersley_directions(self.rays, tangent[0], np.pi)
+        else:
+            n_fw = (self.rays + 1) // 2
+            d1, om = hammersley_directions(n_fw, tangent[0], half)
+            d2, _ = hammersley_directions(self.rays - n_fw, -tangent[0], half) if \
+                self.rays > n_fw else (np.zeros((0, 3)), 0.0)
+            dirs = np.concatenate([d1, d2])
+            omega = om * (1.0 if self.rays == n_fw else 2.0)
+        alpha = np.sqrt(omega / dirs.shape[0])
+        stats["alpha_rad"] = float(alpha)
+        report("launching", 0.0)
+        cands = self._launch(tunnel, tx, rxs, dirs, alpha, threshold_frequency_hz, stats)
+        stats["t_launch_s"] = time.perf_counter() - t_start
+        report("refining", 0.4)
+
+        # 2. refine
+        t1 = time.perf_counter()
+        paths = self._refine(tunnel, tx, rxs, cands, stats, tangent[0])
+        stats["t_refine_s"] = time.perf_counter() - t1
+        stats["t_total_s"] = time.perf_counter() - t_start
+        report("done", 1.0)
+        return TunnelPaths(tunnel=tunnel, tx=_readonly(tx), receivers=_readonly(rxs),
+                           stats=stats, **{k: _readonly(v) for k, v in paths.items()})
+
+    # -- stage 1 --------------------------------------------------------------------
+    def _launch(self, tunnel, tx, rxs, dirs, alpha, f_thr, stats) -> dict:
+        n = dirs.shape[0]
+        kmax = int(self.max_reflections)
+        history = np.full((n, max(kmax, 1)), -1, dtype=np.int32)
+        # receivers sorted along their principal direction, for the interval search
+        centre = rxs.mean(axis=0)
+        if rxs.shape[0] > 1:
+            _, _, vt = np.linalg.svd(rxs - centre, full_matrices=False)
+            axis = vt[0]
+        else:
+            axis = np.array([1.0, 0.0, 0.0])
+        u = (rxs - centre) @ axis
+        order_rx = np.argsort(u)
+        u_sorted = u[order_rx]
+        factor = self.sphere_factor * alpha
+        found: list[tuple[np.ndarray, ...]] = []
+        bin_size = self.direction_bin * alpha
+
+        def on_segment(sg: _Segments) -> None:
+            if sg.ray.size == 0:
+                return
+            # the segment and its straight continuation by one more segment length: a
+            # ray near an exact path may be cut by another wall before it reaches the
+            # receiver; its continuation in the space unfolded by its reflections so far
+            # still passes near the receiver, and refinement then finds that path.
+            reach = (1.0 + self.continuation) * sg.length
+            end_dx = sg.dX + reach[:, None, None] * sg.dD
+            sig = np.maximum(_sigma_max(sg.dX, sg.d), _sigma_max(end_dx, sg.d))
+            r_seg = factor * np.maximum(sg.l0 + reach, sig)
+            uo = (sg.o - centre) @ axis
+            u1 = uo + reach * (sg.d @ axis)
+            lo = np.searchsorted(u_sorted, np.minimum(uo, u1) - r_seg, side="left")
+            hi = np.searchsorted(u_sorted, np.maximum(uo, u1) + r_seg, side="right")
+            cnt = hi - lo
+            total = int(cnt.sum())
+            if total == 0:
+                return
+            seg = np.repeat(np.arange(sg.ray.size), cnt)
+            offs = np.cumsum(cnt) - cnt
+            k = lo[seg] + (np.arange(total) - offs[seg])
+            rx_i = order_rx[k]
+            rel = rxs[rx_i] - sg.o[seg]
+            s = np.clip(np.einsum("ij,ij->i", rel, sg.d[seg]), 0.0, reach[seg])
+            dist = np.linalg.norm(rel - s[:, None] * sg.d[seg], axis=1)
+            r_pair = factor * np.maximum(sg.l0[seg] + s, sig[seg])
+            hit = dist <= r_pair
+            if not np.any(hit):
+                return
+            seg, rx_i, miss = seg[hit], rx_i[hit], dist[hit] / r_pair[hit]
+            found.append((sg.ray[seg], rx_i, sg.order[seg], sg.h1[seg], sg.h2[seg], miss))
+
+        power_fn = None
+        floor = None
+        if self.min_power_db is not None:
+            if f_thr is None:
+                raise TunnelInputError("min_power_db needs threshold_frequency_hz")
+            floor = 10.0 ** (self.min_power_db / 10.0)
+
+            def power_fn(surf, cosi):
+                mat = tunnel.materials[surf.role]
+                th = np.arccos(np.clip(cosi, 0.0, 1.0))
+                c = (stack_coefficients(mat, f_thr, th) if isinstance(mat, LayerStack)
+                     else fresnel_coefficients(mat.eta(f_thr), th))
+                return 0.5 * (np.abs(c.r_te) ** 2 + np.abs(c.r_tm) ** 2)
+
+        tr = _trace_free(tunnel, tx, dirs, np.full(n, kmax), on_segment, power_floor=floor,
+                         power_fn=power_fn, history=history)
+        stats.update({f"launch_{k}": v for k, v in tr.items()})
+        if not found:
+            stats["candidates_raw"] = 0
+            return {"ray": np.zeros(0, int), "rx": np.zeros(0, int), "order": np.zeros(0, int),
+                    "seq": np.zeros((0, max(kmax, 1)), int), "dir": np.zeros((0, 3)),
+                    "h1": np.zeros(0, np.uint64), "h2": np.zeros(0, np.uint64)}
+        ray, rx_i, order, h1, h2, miss = (np.concatenate(x) for x in zip(*found))
+        stats["candidates_raw"] = int(ray.size)
+        dbin = np.floor(dirs[ray] / bin_size).astype(np.int64)
+        keys = np.stack([rx_i, order, h1.view(np.int64), h2.view(np.int64),
+                         dbin[:, 0], dbin[:, 1], dbin[:, 2]], axis=1)
+        srt = np.lexsort((miss,) + tuple(keys[:, c] for c in range(keys.shape[1] - 1, -1, -1)))
+        ks = keys[srt]
+        first = np.ones(srt.size, dtype=bool)
+        first[1:] = np.any(ks[1:] != ks[:-1], axis=1)
+        pick = srt[first]
+        stats["candidates"] = int(pick.size)
+        return {"ray": ray[pick], "rx": rx_i[pick], "order": order[pick],
+                "seq": history[ray[pick]], "dir": dirs[ray[pick]], "h1": h1[pick], "h2": h2[pick]}
+
+    # -- stage 2 --------------------------------------------------------------------
+    def _refine(self, tunnel, tx, rxs, c, stats, axis) -> dict:
+        m = c["rx"].size
+        kmax = max(int(self.max_reflections), 1)
+        d = c["dir"].copy()
+        rx = rxs[c["rx"]]
+        seq, order = c["seq"], c["order"]
+        lam = np.full(m, 1e-3)
+        tr = _trace_sequence(tunnel, tx, d, seq, order, rx)
+        err = np.where(tr["ok"], np.linalg.norm(tr["err"], axis=1), np.inf)
+        L = np.where(tr["ok"], tr["length"], 1.0)
+        conv = err <= self.tolerance * np.maximum(L, 1.0)
+        active = np.flatnonzero(~conv & np.isfinite(err))
+        J, e = tr["J"], tr["err"]
+        # Steps are taken in (polar angle, azimuth) about the tunnel axis at the
+        # transmitter, not in the tangent plane of the launch direction: near a line
+        # caustic of a cylinder or torus (a receiver close to the image of the source
+        # on the axis) the near-solutions form a ring of launch directions at one polar
+        # angle, a curved valley in tangent-plane coordinates where LM crawls (over 100
+        # iterations within 1 mm of the caustic), and a straight one in these coordinates.
+        b1, b2 = _basis(axis[None, :])
+        b1, b2 = b1[0], b2[0]
+        it = 0
+        while active.size and it < self.max_iterations:
+            it += 1
+            Ja, ea, da = J[active], e[active], d[active]
+            e1, e2 = _basis(da)
+            ct = np.clip(da @ axis, -1.0, 1.0)
+            st = np.sqrt(np.maximum(1.0 - ct * ct, 0.0))
+            phi = np.arctan2(da @ b2, da @ b1)
+            radial = np.cos(phi)[:, None] * b1 + np.sin(phi)[:, None] * b2
+            d_theta = ct[:, None] * radial - st[:, None] * axis
+            d_phi = st[:, None] * (-np.sin(phi)[:, None] * b1 + np.cos(phi)[:, None] * b2)
+            polar = st > 1e-6                      # near the axis: tangent-plane steps
+            t1 = np.where(polar[:, None], d_theta, e1)
+            t2 = np.where(polar[:, None], d_phi, e2)
+            # Jacobian with respect to the step coordinates: J (e-basis) times the
+            # components of the coordinate tangents on (e1, e2)
+            c10 = np.einsum("ij,ij->i", e1, t1)
+            c20 = np.einsum("ij,ij->i", e2, t1)
+            c11 = np.einsum("ij,ij->i", e1, t2)
+            c21 = np.einsum("ij,ij->i", e2, t2)
+            g_a = Ja[:, :, 0] * c10[:, None] + Ja[:, :, 1] * c20[:, None]
+            g_b = Ja[:, :, 0] * c11[:, None] + Ja[:, :, 1] * c21[:, None]
+            n00 = np.einsum("ij,ij->i", g_a, g_a)
+            n11 = np.einsum("ij,ij->i", g_b, g_b)
+            n01 = np.einsum("ij,ij->i", g_a, g_b)
+            g0 = np.einsum("ij,ij->i", g_a, ea)
+            g1 = np.einsum("ij,ij->i", g_b, ea)
+            a00 = n00 * (1.0 + lam[active])
+            a11 = n11 * (1.0 + lam[active])
+            det = a00 * a11 - n01 * n01
+            with np.errstate(divide="ignore", invalid="ignore"):
+                du0 = -(a11 * g0 - n01 * g1) / det
+                du1 = -(a00 * g1 - n01 * g0) / det
+            good_step = np.isfinite(du0) & np.isfinite(du1)
+            du0 = np.where(good_step, du0, 0.0)
+            du1 = np.where(good_step, du1, 0.0)
+            th_new = np.arccos(ct) + du0
+            ph_new = phi + du1
+            on_sphere = (np.sin(th_new)[:, None] * (np.cos(ph_new)[:, None] * b1
+                                                     + np.sin(ph_new)[:, None] * b2)
+                         + np.cos(th_new)[:, None] * axis)
+            flat = da + du0[:, None] * e1 + du1[:, None] * e2
+            trial = np.where(polar[:, None], on_sphere, flat)
+            trial[~good_step] = da[~good_step]
+            trial /= np.linalg.norm(trial, axis=1, keepdims=True)
+            tt = _trace_sequence(tunnel, tx, trial, seq[active], order[active], rx[active])
+            et = np.where(tt["ok"], np.linalg.norm(tt["err"], axis=1), np.inf)
+            better = (et < err[active]) & good_step
+            acc = active[better]
+            d[acc] = trial[better]
+            err[acc] = et[better]
+            J[acc], e[acc] = tt["J"][better], tt["err"][better]
+            L[acc] = tt["length"][better]
+            lam[acc] *= 0.3
+            lam[active[~better]] *= 10.0
+            conv[acc] = err[acc] <= self.tolerance * np.maximum(L[acc], 1.0)
+            active = active[~conv[active] & (lam[active] < 1e12)]
+        stats["lm_iterations"] = it
+        stats["converged"] = int(conv.sum())
+        stats["not_converged"] = int(m - conv.sum())
+        # Unconverged candidates are dropped. Most stalled far from any path (a ray that
+        # passed the sphere on the wrong side of a caustic, at a saddle of the miss);
+        # those that stopped within 1e-6 L of their receiver may be real paths that the
+        # iteration bound cut off: count them and say so.
+        close = ~conv & (err <= 1e-6 * np.maximum(L, 1.0))
+        stats["not_converged_close"] = int(close.sum())
+        if close.any():
+            stats.setdefault("warnings", []).append(
+                f"{int(close.sum())} candidates stopped within 1e-6 of their length from "
+                f"receivers {sorted(set(int(i) for i in c['rx'][close]))[:10]} without "
+                f"converging in {self.max_iterations} iterations; paths may be missing "
+                f"there (raise max_iterations)")
+        idx = np.flatnonzero(conv)
+        # candidates that converged onto the same launch direction are one ray, hence
+        # one path: keep one before the (costlier) validation
+        qd = np.round(d[idx] / (1e-7 + 1e3 * self.tolerance)).astype(np.int64)
+        key = np.stack([c["rx"][idx], order[idx], qd[:, 0], qd[:, 1], qd[:, 2]], axis=1)
+        _, first = np.unique(key, axis=0, return_index=True)
+        stats["same_direction"] = int(idx.size - first.size)
+        idx = idx[np.sort(first)]
+        # 3. validate by free tracing of the converged directions
+        valid, hist, vh1, vh2 = self._validate(tunnel, tx, rx[idx], d[idx], order[idx], L[idx])
+        stats["rejected_invalid"] = int((~valid).sum())
+        stats["reordered"] = int(np.sum(valid & ((vh1 != c["h1"][idx]) | (vh2 != c["h2"][idx]))))
+        seq = np.full((m, max(kmax, hist.shape[1])), -1, dtype=np.int64)
+        seq[idx, :hist.shape[1]] = hist
+        h1_all = np.zeros(m, dtype=np.uint64)
+        h2_all = np.zeros(m, dtype=np.uint64)
+        h1_all[idx], h2_all[idx] = vh1, vh2
+        idx = idx[valid]
+        fin = _trace_sequence(tunnel, tx, d[idx], seq[idx], order[idx], rx[idx], details=True)
+        rx_i = c["rx"][idx]
+        length = fin["length"]
+        # 4. merge duplicates
+        h1, h2 = h1_all[idx].view(np.int64), h2_all[idx].view(np.int64)
+        srt = np.lexsort((length, h2, h1, order[idx], rx_i))
+        keep = np.ones(srt.size, dtype=bool)
+        same = (rx_i[srt][1:] == rx_i[srt][:-1]) & (h1[srt][1:] == h1[srt][:-1]) & \
+            (h2[srt][1:] == h2[srt][:-1]) & (order[idx][srt][1:] == order[idx][srt][:-1])
+        close = np.diff(length[srt]) <= self.merge_tolerance_m
+        # ... and leave in nearly the same direction: within a few micrometres of a line
+        # caustic two distinct rays (on either side of the axis) have equal lengths to
+        # well below the merge tolerance
+        # (the converged band of directions is tolerance * L / sigma_min wide, sigma_min
+        # the smallest singular value of the miss Jacobian: wide right at a caustic)
+        dl = d[idx][srt]
+        band = self.tolerance * np.maximum(L[idx][srt], 1.0) / np.maximum(_sigma_min(J[idx][srt]),
+                                                                           1e-300)
+        band = np.maximum(1e-5, 3.0 * np.maximum(band[1:], band[:-1]))
+        close &= np.linalg.norm(dl[1:] - dl[:-1], axis=1) <= band
+        # a run of near-equal lengths collapses onto its first member
+        keep[1:] = ~(same & close)
+        stats["merged_duplicates"] = int((~keep).sum())
+        sel = srt[keep]
+        final = np.lexsort((length[sel], rx_i[sel]))
+        sel = sel[final]
+        stats["paths"] = int(sel.size)
+        k = max(int(order[idx].max(initial=0)), 1) if idx.size else 1
+        return {"rx": rx_i[sel], "order": order[idx][sel], "surfaces": seq[idx][sel][:, :k],
+                "points": fin["points"][sel][:, :k], "k_in": fin["k_in"][sel][:, :k],
+                "normals": fin["normals"][sel][:, :k], "cos_inc": fin["cos_inc"][sel][:, :k],
+                "d_launch": d[idx][sel], "d_arrival": fin["d_last"][sel],
+                "length_m": length[sel], "tube_det": fin["det"][sel],
+                "caustics": fin["caustics"][sel]}
+
+    def _validate(self, tunnel, tx, rx, d, order, L) -> tuple[np.ndarray, np.ndarray,
+                                                              np.ndarray, np.ndarray]:
+        """Free-trace converged directions; a path is valid when its segment of the target
+        order passes through the receiver (within 1e3 x the convergence tolerance).
+
+        Returns ``valid`` (n,) and the actual reflection sequence of each path (its
+        history and hashes). Near a tunnel edge two interleavings of the same reflections
+        refine to the same exact path on planar walls; the free trace tells which order
+        the real ray takes, and that order is the path's sequence.
+        """
+        n = d.shape[0]
+        ok = np.zeros(n, dtype=bool)
+        h1 = np.zeros(n, dtype=np.uint64)
+        h2 = np.zeros(n, dtype=np.uint64)
+        kmax = max(int(order.max(initial=0)), 1)
+        history = np.full((n, kmax), -1, dtype=np.int64)
+        tol = 1e3 * self.tolerance * np.maximum(L, 1.0) + 1e-9 * tunnel.size
+
+        def on_segment(sg: _Segments) -> None:
+            m = sg.order == order[sg.ray]
+            if not np.any(m):
+                return
+            r = sg.ray[m]
+            rel = rx[r] - sg.o[m]
+            s = np.einsum("ij,ij->i", rel, sg.d[m])
+            dist = np.linalg.norm(rel - s[:, None] * sg.d[m], axis=1)
+            inside = (s >= -tol[r]) & (s <= sg.length[m] + tol[r]) & (dist <= tol[r])
+            ri = r[inside]
+            ok[ri] = True
+            h1[ri], h2[ri] = sg.h1[m][inside], sg.h2[m][inside]
+
+        if n:
+            _trace_free(tunnel, tx, d, order.astype(np.int64), on_segment, history=history)
+        return ok, history, h1, h2
+
+
+def _sigma_min(j: FloatArray) -> FloatArray:
+    """Smallest singular value of (n, 3, 2) Jacobians [m/rad]."""
+    g00 = np.einsum("ij,ij->i", j[:, :, 0], j[:, :, 0])
+    g11 = np.einsum("ij,ij->i", j[:, :, 1], j[:, :, 1])
+    g01 = np.einsum("ij,ij->i", j[:, :, 0], j[:, :, 1])
+    disc = np.sqrt(np.maximum((g00 - g11) ** 2 + 4.0 * g01 * g01, 0.0))
+    return np.sqrt(np.maximum(0.5 * (g00 + g11 - disc), 0.0))
+
+
+def _check_inside(tunnel: Tunnel, pts: FloatArray, what: str) -> None:
+    if not np.all(np.isfinite(pts)):
+        raise TunnelInputError(f"{what} positions must be finite numbers")
+    loc = tunnel.locate(pts)
+    bad = np.flatnonzero(~loc["inside"])
+    if bad.size:
+        p = pts[bad[0]]
+        raise TunnelInputError(
+            f"{what} {int(bad[0])} at ({p[0]:g}, {p[1]:g}, {p[2]:g}) m lies outside the tunnel "
+            f"({bad.size} of {pts.shape[0]} outside)")
