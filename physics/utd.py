@@ -266,7 +266,7 @@ def _scaled_cot_f(eps: FloatArray, n: FloatArray, kl: FloatArray, tol: float) ->
     return _sign(eps, tol) * _SQRT_2PI * _EXP_J_PI_4 * ratio * wofz(z)
 
 
-def _scaled_cot_f_derivative(eps: FloatArray, n: FloatArray, kl: FloatArray,
+def scaled_cot_f_derivative(eps: FloatArray, n: FloatArray, kl: FloatArray,
                              tol: float) -> ComplexArray:
     """d/d eps of :func:`_scaled_cot_f`: continuous through eps = 0 (the jump's derivative,
     a delta, is left out: it is the geometrical-optics field's business)."""
@@ -628,8 +628,11 @@ def utd_coefficients(n: ArrayLike, phi: ArrayLike, phi_prime: ArrayLike, beta0: 
     return pre * sum_s, pre * sum_h
 
 
-_D_EPS_D_PHI = np.array([1.0, -1.0, -1.0, 1.0])
-_D_EPS_D_PHI_PRIME = np.array([-1.0, 1.0, -1.0, 1.0])
+D_EPS_D_PHI = np.array([1.0, -1.0, -1.0, 1.0])
+"""d eps_i / d phi of the four offsets of :func:`boundary_offsets` (eps = pi + beta-,
+pi - beta-, pi - beta+, pi + beta+ minus multiples of 2 pi n; beta-/+ = phi -/+ phi')."""
+D_EPS_D_PHI_PRIME = np.array([-1.0, 1.0, -1.0, 1.0])
+"""d eps_i / d phi' of the same four offsets."""
 
 
 def utd_coefficient_derivatives(n: ArrayLike, phi: ArrayLike, phi_prime: ArrayLike,
@@ -661,10 +664,10 @@ def utd_coefficient_derivatives(n: ArrayLike, phi: ArrayLike, phi_prime: ArrayLi
                                                                 k, big_l)
     if wrt not in ("phi", "phi_prime"):
         raise UtdDomainError("wrt must be 'phi' or 'phi_prime'")
-    slope = _D_EPS_D_PHI if wrt == "phi" else _D_EPS_D_PHI_PRIME
+    slope = D_EPS_D_PHI if wrt == "phi" else D_EPS_D_PHI_PRIME
     eps, _ = boundary_offsets(n_, phi_, phi_prime_)
     kl = k * big_l
-    dq = _scaled_cot_f_derivative(eps, n_, kl, boundary_tol_rad) * slope.reshape(
+    dq = scaled_cot_f_derivative(eps, n_, kl, boundary_tol_rad) * slope.reshape(
         (4,) + (1,) * n_.ndim)
     r0s, r0h = _face_weights(reflection_0)
     rns, rnh = _face_weights(reflection_n)

@@ -193,9 +193,9 @@ def test_pruning_modes_give_the_same_map():
 
 
 def test_compiled_back_tracking_equals_numpy(monkeypatch):
-    from raypath.simulator.paths import image_kernels
+    from raypath.visibility import compiled
 
-    if not image_kernels.ENABLED:
+    if not compiled.ENABLED:
         pytest.skip("numba not installed")
     scene = street_scene()
     grid = plane_grid([-30.5, -30.5, 29.5, 29.5], 1.5, 2.5)
@@ -203,7 +203,7 @@ def test_compiled_back_tracking_equals_numpy(monkeypatch):
     # (two transmissions: a path through a closed block enters and leaves it)
     solver = CoverageSolver(max_num_reflections=2, max_num_transmissions=2, max_depth=3)
     compiled = solver(scene, tx, F, grid)
-    monkeypatch.setattr(image_kernels, "ENABLED", False)
+    monkeypatch.setattr(compiled, "ENABLED", False)
     reference = solver(scene, tx, F, grid)
     np.testing.assert_array_equal(compiled.path_gain_db, reference.path_gain_db)
     np.testing.assert_array_equal(compiled.num_paths, reference.num_paths)

@@ -4,7 +4,7 @@ geometry, convergence of point sub-sampling to the area map, the point-method fa
 import numpy as np
 import pytest
 
-import raypath.visibility.kernels as kernels
+from raypath.visibility import compiled
 from raypath.physics.materials import SPEED_OF_LIGHT, get_material
 from raypath.simulator.coverage import area as coverage_area
 from raypath.simulator.coverage.solver import (CoverageSolver, path_tree, plane_grid,
@@ -154,7 +154,7 @@ def test_compiled_kernels_equal_python(monkeypatch):
     tx = [[-20.0, -1.0, 6.0]]
     solver = CoverageSolver(max_num_reflections=2, cell_average="area", sub_samples=4)
     fast = solver(scene, tx, F, grid)
-    monkeypatch.setattr(kernels, "ENABLED", False)
+    monkeypatch.setattr(compiled, "ENABLED", False)
     slow = solver(scene, tx, F, grid)
     np.testing.assert_array_equal(fast.path_gain_db, slow.path_gain_db)
     np.testing.assert_array_equal(fast.num_paths, slow.num_paths)

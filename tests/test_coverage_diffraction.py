@@ -152,7 +152,8 @@ def test_receiver_screen_is_lossless(orders):
     """The receiver-side Keller-cone screen keeps every diffracted path: the same path set,
     bit for bit, as the unscreened solve over every (candidate, receiver) pair."""
     from raypath.simulator.paths import diffraction
-    from raypath.simulator.paths.candidates import FaceGeometry, get_generator
+    from raypath.simulator.paths.candidates import FaceGeometry
+    from raypath.simulator.paths.pruning import get_generator
 
     scene = street_scene()
     r, d = orders

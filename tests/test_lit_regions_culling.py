@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import shapely
 
-import raypath.visibility.kernels as kernels
+from raypath.visibility import compiled
 from raypath.simulator.coverage import lit_regions as lr
 from raypath.simulator.coverage.solver import CoverageSolver, path_tree
 from raypath.simulator.coverage.area import scene_pieces
@@ -126,7 +126,7 @@ def test_culling_keeps_every_piece_that_survives_clipping():
     """Exhaustive: every (set, piece) job whose clipping leaves a polygon is selected."""
     rng = np.random.default_rng(7)
     scale, margin = 100.0, lr.MARGIN * 100.0
-    n_sets, n_q = (600, 1500) if kernels.ENABLED else (120, 300)      # Python: smaller
+    n_sets, n_q = (600, 1500) if compiled.ENABLED else (120, 300)      # Python: smaller
     apex, planes, nplanes, set_a, set_b, kind = _beams(rng, n_sets, margin)
     pieces = _random_pieces(rng, n_q)
     job_set = np.repeat(np.arange(n_sets), n_q)
@@ -141,7 +141,7 @@ def test_culling_keeps_every_piece_that_survives_clipping():
         selected[s, q] = True
     assert not np.any(survives & ~selected)
     for k in range(3):          # every kind of beam has pieces to keep
-        assert survives[kind == k].sum() >= (10 if kernels.ENABLED else 1)
+        assert survives[kind == k].sum() >= (10 if compiled.ENABLED else 1)
     assert selected[kind > 0].mean() < 0.1                   # and it does cull
     assert stats["occluder_jobs"] == selected.sum()
     assert 0 < stats["occluder_sets_unboxed"] <= np.sum(kind == 0)
@@ -158,11 +158,11 @@ def test_culling_kernels_python_equals_compiled(monkeypatch):
         return [np.concatenate(c) for c in zip(*lr._occluder_jobs(
             pieces, planes, nplanes, set_a, set_b, own, own[::-1].copy(), scale, True, None))]
 
-    compiled = jobs()
-    monkeypatch.setattr(kernels, "ENABLED", False)
+    fast = jobs()
+    monkeypatch.setattr(compiled, "ENABLED", False)
     python = jobs()
-    assert all(np.array_equal(a, b) for a, b in zip(compiled, python))
-    assert len(compiled[0]) > 0
+    assert all(np.array_equal(a, b) for a, b in zip(fast, python))
+    assert len(fast[0]) > 0
 
 
 def test_line_of_sight_without_pieces():

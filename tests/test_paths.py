@@ -316,7 +316,7 @@ def test_rectangular_room_image_counts_up_to_six_reflections():
 
 def test_small_batches_give_the_same_paths(monkeypatch):
     import raypath.simulator.paths.candidates as cand
-    import raypath.simulator.paths.solver as paths_mod
+    import raypath.simulator.paths.image_method as paths_mod
 
     scene = load_scene("sionna:simple_street_canyon")
     rx = np.array([[30.0, 5.0, 1.5], [-40.0, -3.0, 2.0], [20.0, 30.0, 1.5], [5.0, -20.0, 1.5]])

@@ -26,7 +26,7 @@ import pytest
 
 from raypath.physics.antennas import Antenna
 from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial
-from raypath.simulator.paths.candidates import DIFFRACTION
+from raypath.simulator.interactions import InteractionType
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.paths.geometry import Receivers, Transmitter
@@ -80,7 +80,7 @@ def jump_free(u, tol=1e-6):
 
 def on_edges(ps, wedge_ids):
     """Paths whose diffractions are all on ``wedge_ids``."""
-    mask = ps.interaction_mask & (ps.types == DIFFRACTION)
+    mask = ps.interaction_mask & (ps.types == InteractionType.DIFFRACTION)
     return ~np.any(mask & ~np.isin(ps.primitives, wedge_ids), axis=1)
 
 
@@ -109,7 +109,7 @@ def test_generators_give_the_same_diffracted_paths(name):
         sets[pruning] = sorted((int(r), tuple(t[:n]), tuple(p[:n]), tuple(np.round(v[:n], 9).ravel()))
                                for r, n, t, p, v in zip(g.rx, g.num_interactions, g.types,
                                                         g.primitives, g.vertices))
-        assert any(DIFFRACTION in s[1] for s in sets[pruning]) or pruning != "none"
+        assert any(InteractionType.DIFFRACTION in s[1] for s in sets[pruning]) or pruning != "none"
     assert sets["none"] == sets["beam"] == sets["graph"]
 
 
@@ -139,7 +139,7 @@ def test_keller_law_and_points_on_edges():
     n_d = 0
     for p in range(g.num_paths):
         for i in range(g.num_interactions[p]):
-            if g.types[p, i] != DIFFRACTION:
+            if g.types[p, i] != InteractionType.DIFFRACTION:
                 continue
             n_d += 1
             e = w.direction[g.primitives[p, i]]
@@ -150,7 +150,7 @@ def test_keller_law_and_points_on_edges():
             t = (q - w.start[g.primitives[p, i]]) @ e
             assert 0 < t < w.length[g.primitives[p, i]]
             assert np.linalg.norm(np.cross(q - w.start[g.primitives[p, i]], e)) < 1e-9 * scene.scale
-    assert n_d > 10 and np.any(np.sum(g.types == DIFFRACTION, axis=1) == 2)
+    assert n_d > 10 and np.any(np.sum(g.types == InteractionType.DIFFRACTION, axis=1) == 2)
     assert g.stats.get("diffraction_unconverged", 0) == 0
 
 
@@ -238,7 +238,7 @@ def test_stiff_geometry_is_finite():
                    [5.0, 1e-12, 1.0]])   # last: grazing the face, 1e-12 m above it
     ps = solver(scene, tx, rx, 3.5e9)
     assert np.all(np.isfinite(ps.a))
-    d_on_line = (ps.rx == 1) & np.any(ps.types == DIFFRACTION, axis=1)
+    d_on_line = (ps.rx == 1) & np.any(ps.types == InteractionType.DIFFRACTION, axis=1)
     assert not d_on_line.any()          # no diffraction towards a point on the edge's line
     # beta0 down to 1e-6 rad: finite in every model; below the edge-line tolerance
     # (1e-9 of the scene size off the line) there is no diffracted path
@@ -248,7 +248,7 @@ def test_stiff_geometry_is_finite():
             ps = PathSolver(1, 0, max_depth=1, max_num_diffractions=1, diffraction_model=model)(
                 scene, [-off, off, 9.0], [[-off, -off, -9.0]], 3.5e9)
             assert np.all(np.isfinite(ps.a))
-            assert np.any(ps.types == DIFFRACTION) == expect
+            assert np.any(ps.types == InteractionType.DIFFRACTION) == expect
     # grazing incidence on the face (source in the screen's plane beyond its edge)
     ps = solver(scene, [-3.0, 0.0, 0.5], rx[2:3], 3.5e9)
     assert np.all(np.isfinite(ps.a))
@@ -398,7 +398,7 @@ def test_api_paths_request_takes_diffraction_options():
     assert ps.metadata["solver"]["max_num_diffractions"] == 1
     assert ps.metadata["solver"]["diffraction_lit_region"] is True
     assert ps.metadata["solver"]["diffraction_model"] == "sionna"
-    assert np.any(ps.types == DIFFRACTION)
+    assert np.any(ps.types == InteractionType.DIFFRACTION)
 
 
 def test_dd_across_the_first_edge_shadow_boundary():
@@ -510,7 +510,7 @@ def test_reciprocity_and_frequency_vectorisation():
     a, b = np.array([-3.0, 0.3, 1.2]), np.array([3.0, -0.2, 0.8])
     solver = PathSolver(1, 0, max_num_diffractions=2, max_depth=2, diffraction_model="pec")
     fwd, bwd = solver(scene, a, b[None], 3.5e9), solver(scene, b, a[None], 3.5e9)
-    assert fwd.num_paths == bwd.num_paths and np.any(np.sum(fwd.types == DIFFRACTION, 1) == 2)
+    assert fwd.num_paths == bwd.num_paths and np.any(np.sum(fwd.types == InteractionType.DIFFRACTION, 1) == 2)
     np.testing.assert_allclose(np.sort(fwd.delay_s), np.sort(bwd.delay_s), rtol=1e-12)
     u_f, u_b = field(fwd)[0], field(bwd)[0]
     assert abs(u_f - u_b) <= 1e-9 * abs(u_f)
@@ -532,7 +532,7 @@ def test_holm_model_with_metal_faces_equals_pec_and_differs_when_lossy():
     for name in ("holm", "pec", "luebbers"):
         ps = PathSolver(1, 0, max_depth=1, max_num_diffractions=1, diffraction_model=name)(
             scene, src, rx, 3.5e9)
-        out[name] = field(ps, on_edges(ps, edge) & np.any(ps.types == DIFFRACTION, axis=1))
+        out[name] = field(ps, on_edges(ps, edge) & np.any(ps.types == InteractionType.DIFFRACTION, axis=1))
     assert np.all(np.isfinite(out["holm"]))
     assert np.abs(out["holm"] - out["luebbers"]).max() > 1e-3 * np.abs(out["pec"]).max()
     metal = build_scene("metal_wedge", [MeshObject(o.name, o.vertices, o.triangles, PEC)

@@ -7,7 +7,7 @@ import pytest
 
 from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial, get_material
 from raypath.physics.multilayer import fresnel_coefficients
-from raypath.simulator.tunnel.solver import TunnelSolver, _basis, _trace_sequence
+from raypath.simulator.tunnel.solver import TunnelSolver, transverse_basis, trace_sequence
 from raypath.visibility.tunnel_geometry import (CircularProfile, CurvedSection,
                                                 RectangularProfile, StraightSection, build_tunnel)
 
@@ -75,14 +75,14 @@ def test_ray_tube_jacobian_matches_finite_differences(profile, section):
         d0 = p.d_launch[i:i + 1]
         seq = p.surfaces[i:i + 1]
         od = p.order[i:i + 1]
-        base = _trace_sequence(tun, tx, d0, seq, od, rx)
+        base = trace_sequence(tun, tx, d0, seq, od, rx)
         assert base["ok"][0] and np.linalg.norm(base["err"][0]) < 1e-6
-        e1, e2 = _basis(d0)
+        e1, e2 = transverse_basis(d0)
         h = 1e-6
         fd = []
         for e in (e1, e2):
-            plus = _trace_sequence(tun, tx, (d0 + h * e), seq, od, rx)
-            minus = _trace_sequence(tun, tx, (d0 - h * e), seq, od, rx)
+            plus = trace_sequence(tun, tx, (d0 + h * e), seq, od, rx)
+            minus = trace_sequence(tun, tx, (d0 - h * e), seq, od, rx)
             g = (plus["err"][0] - minus["err"][0]) / (2 * h)
             dl = base["d_last"][0]
             fd.append(g - dl * (dl @ g))

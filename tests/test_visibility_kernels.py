@@ -3,14 +3,16 @@ built with them equals one built without them."""
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
 
 from tests.visibility_scenes import boxes_in_room, occluder_cluster
-from raypath.visibility import kernels
+from raypath.visibility import compiled, kernels
 from raypath.visibility.graph import build_graph
 
-needs_numba = pytest.mark.skipif(kernels._numba is None, reason="numba not installed")
+needs_numba = pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba not installed")
 
 
 def _both(kernel, *args):
@@ -76,21 +78,21 @@ def test_small_hull_planes_are_the_hull_facets():
 
     rng = np.random.default_rng(3)
     pts = rng.normal(size=(8, 3))
-    planes, flat = kernels.use(kernels.hull_planes_small)(pts, 1e-12)
+    planes, flat = compiled.use(kernels.hull_planes_small)(pts, 1e-12)
     assert not flat
     eq = ConvexHull(pts).equations
     # every qhull facet is one of ours and every one of ours supports the hull
     assert all(np.min(np.linalg.norm(planes - e, axis=1)) < 1e-9 for e in eq)
     assert np.all(pts @ planes[:, :3].T + planes[:, 3] <= 1e-12)
     flat_pts = np.column_stack([rng.normal(size=(6, 2)), np.zeros(6)])
-    assert kernels.use(kernels.hull_planes_small)(flat_pts, 1e-9)[1]
+    assert compiled.use(kernels.hull_planes_small)(flat_pts, 1e-9)[1]
 
 
 @pytest.mark.parametrize("make", [lambda: occluder_cluster(6), boxes_in_room])
 def test_graph_is_identical_with_and_without_compiled_kernels(make, monkeypatch):
     scene = make()
     fast = build_graph(scene)
-    monkeypatch.setattr(kernels, "ENABLED", False)
+    monkeypatch.setattr(compiled, "ENABLED", False)
     slow = build_graph(scene)
     for k in ("src", "dst", "src_side", "dst_side", "status"):
         assert np.array_equal(getattr(fast, k), getattr(slow, k)), k

@@ -56,7 +56,7 @@ import raypath.simulator.tunnel.results as tunnel_paths  # noqa: E402
 from raypath.physics.materials import SPEED_OF_LIGHT  # noqa: E402
 from raypath.physics.multilayer import fresnel_coefficients  # noqa: E402
 from raypath.simulator.tunnel.solver import TunnelSolver  # noqa: E402
-from raypath.simulator.tunnel.rays import _trace_free, hammersley_directions  # noqa: E402
+from raypath.simulator.tunnel.rays import trace_free, hammersley_directions  # noqa: E402
 from raypath.simulator.tunnel.ring import bessel_pair, ring_field, ring_gain, trace_rings  # noqa: E402
 from tests.test_tunnel_modal import ROCK, _circular_case  # noqa: E402
 from tests.tunnel_reference import (_modal_factors, circular_mode_sum,  # noqa: E402
@@ -138,7 +138,7 @@ def rdn_gains(p, tun, tx, rx, rays, f):
         i, j = np.nonzero(hit)
         rec.append((sg.ray[i], j, sg.order[i]))
 
-    _trace_free(tun, tx, dirs, np.full(n_fw, 30), on_segment)
+    trace_free(tun, tx, dirs, np.full(n_fw, 30), on_segment)
     ray, rxi, order = (np.concatenate(v) for v in zip(*rec))
     count = np.zeros(p.num_paths)
     for r in range(rx.shape[0]):

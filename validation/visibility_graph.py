@@ -33,7 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # for tests.visib
 
 from raypath.simulator.paths.candidates import BeamPruned, FaceGeometry
 from raypath.simulator.errors import RaypathError
-from raypath.simulator.paths.graph_pruning import GraphPruned, graph_path_solver
+from raypath.simulator.paths.graph_pruning import GraphPruned
+from raypath.simulator.paths.solver import graph_path_solver
 from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.io.visibility_cache import save_graph
 from raypath.simulator.paths.solver import PathSolver

@@ -118,23 +118,18 @@ visibility computations", PhD thesis, CTU Prague, 2002 (lazy line-space BSP).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
 
 import numpy as np
 import numpy.typing as npt
 
-from raypath.visibility import kernels
+from raypath.visibility import compiled, kernels
+from raypath.visibility.clipping import clip_by_signs
+from raypath.visibility.planar import flat_visibility
 from raypath.visibility.plucker import Frame, dual, line_through, orientation_sign
+from raypath.visibility.status import Status
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
-
-
-class Status(str, Enum):
-    VISIBLE = "visible"
-    INVISIBLE_RULE = "invisible_rule"
-    INVISIBLE_PROVEN = "invisible_proven"
-    UNCERTAIN = "uncertain"
 
 
 @dataclass(frozen=True)
@@ -267,27 +262,17 @@ def _halfspace(normal, point, tangent_a, tangent_b, flip=False) -> Halfspace:
 def clip_polygon(poly: FloatArray, h: Halfspace, tol: float, exact: bool = True) -> FloatArray:
     """The part of a convex polygon (k, 3) (or segment, k = 2) in the closed half-space.
 
-    Vertices within ``tol`` of the plane are classified exactly (``exact``) or as on it.
+    Vertices within ``tol`` of the plane are classified exactly (``exact``) or as on it;
+    the cut is :func:`raypath.visibility.clipping.clip_by_signs`.
     """
     s, d = h.classify(poly, tol, exact)
     if np.all(s >= 0):
         return poly
     if np.all(s <= 0):
         return poly[s == 0]
-    out = []
-    k = len(poly)
-    closed = k > 2
-    for i in range(k):
-        j = (i + 1) % k
-        if s[i] >= 0:
-            out.append(poly[i])
-        if (closed or j > i) and s[i] * s[j] < 0:
-            # exact signs may disagree with float distances inside the tolerance band:
-            # then both ends are within tol of the plane and any point between will do
-            den = d[i] - d[j]
-            t = min(max(d[i] / den, 0.0), 1.0) if den != 0 and d[i] * d[j] < 0 else 0.5
-            out.append(poly[i] + t * (poly[j] - poly[i]))
-    return np.array(out) if out else np.zeros((0, 3))
+    out = np.empty((len(poly) + 1, poly.shape[1]))
+    m = compiled.use(clip_by_signs)(np.ascontiguousarray(poly, np.float64), len(poly), d, s, out)
+    return out[:m]
 
 
 def _cross(u: FloatArray, v: FloatArray) -> FloatArray:
@@ -616,7 +601,7 @@ class VisibilityScene:
         if planes is True:
             planes = _hull_planes(pts, self.tol)
         planes = np.zeros((0, 4)) if planes is None else np.ascontiguousarray(planes)
-        keep, out, out_n, _ = kernels.use(kernels.clip_occluders)(
+        keep, out, out_n, _ = compiled.use(kernels.clip_occluders)(
             self.piece_padded, self.piece_counts, cand, planes,
             sp.front_a.normal, sp.front_a.offset, sp.front_b.normal, sp.front_b.offset, self.tol,
             np.ascontiguousarray(sp.a), np.ascontiguousarray(sp.b))
@@ -640,7 +625,7 @@ class VisibilityScene:
 def _hull_planes(points: FloatArray, tol: float) -> FloatArray | None:
     """Outward supporting planes (m, 4) ``n . x + c <= 0`` of the convex hull of a few
     points (its facet planes, some repeated), None when the points are flat within tol."""
-    planes, flat = kernels.use(kernels.hull_planes_small)(np.ascontiguousarray(points), tol)
+    planes, flat = compiled.use(kernels.hull_planes_small)(np.ascontiguousarray(points), tol)
     return None if flat else planes
 
 
@@ -826,7 +811,7 @@ class _Prover:
         if pad:
             words = np.concatenate([words, np.zeros((len(words), pad), np.uint8)], axis=1)
         words = np.ascontiguousarray(words).view(np.uint64)
-        ii, jj = kernels.use(kernels.candidate_adjacent_pairs_packed)(words, P, N, cell.rank - 2)
+        ii, jj = compiled.use(kernels.candidate_adjacent_pairs_packed)(words, P, N, cell.rank - 2)
         if len(ii) and self.opt.strict_adjacency:
             common = tight[ii] & tight[jj]
             size = common.sum(axis=1)
@@ -882,7 +867,7 @@ class _Prover:
             return pa.mean(axis=0)[None], pb.mean(axis=0)[None]
         W = self.occ.W
         tol = self.opt.side_tolerance
-        kernel = kernels.use(kernels.cell_candidates)
+        kernel = compiled.use(kernels.cell_candidates)
         out_a, out_b = np.zeros((5, 3)), np.zeros((5, 3))   # 4 candidates, 1 more reversed
         rows = 0
         edges = np.array([e for e, _ in cell.constraints])
@@ -921,30 +906,6 @@ def _probe_points(piece: FloatArray, n: int, rng: np.random.Generator) -> FloatA
     return np.array(pts)
 
 
-def _clip_float(poly: FloatArray, g: FloatArray, c: float) -> FloatArray:
-    """Part of a convex polygon / segment / point with ``x . g > c`` (float, strict)."""
-    d = poly @ g - c
-    keep = d > 0
-    if keep.all():
-        return poly
-    if not keep.any():
-        return np.zeros((0, 3))
-    k = len(poly)
-    if k == 1:
-        return poly[keep]
-    out = []
-    for i in range(k if k > 2 else 1):
-        j = (i + 1) % k
-        if keep[i]:
-            out.append(poly[i])
-        if keep[i] != keep[j]:
-            t = d[i] / (d[i] - d[j])
-            out.append(poly[i] + t * (poly[j] - poly[i]))
-    if k == 2 and keep[1]:
-        out.append(poly[1])
-    return np.array(out)
-
-
 def _no_interior_real_line(gens: FloatArray, tol: float) -> bool:
     """Whether the open cone spanned by ``gens`` (m, 6) holds no real line.
 
@@ -957,7 +918,7 @@ def _no_interior_real_line(gens: FloatArray, tol: float) -> bool:
     facets): a set of measure zero, invisible under the regularisation of the
     module docstring.
     """
-    return bool(kernels.use(kernels.side_products_one_sign)(np.ascontiguousarray(gens), tol))
+    return bool(compiled.use(kernels.side_products_one_sign)(np.ascontiguousarray(gens), tol))
 
 
 def _inside(x: FloatArray, piece: FloatArray, tol: float) -> bool:
@@ -1081,7 +1042,7 @@ def _interior_direction(C: FloatArray) -> FloatArray | None:
     Perceptron iterations from the mean (they terminate for a pointed cone), then a
     small linear programme as the fallback.
     """
-    u, ok = kernels.use(kernels.interior_direction)(np.ascontiguousarray(C), 200)
+    u, ok = compiled.use(kernels.interior_direction)(np.ascontiguousarray(C), 200)
     if ok:
         return u
     from scipy.optimize import linprog
@@ -1209,8 +1170,6 @@ def prove(vs: VisibilityScene, subs: list[SubPair], a: int, b: int,
     for sp in subs:
         planes = _hull_planes(np.concatenate([sp.a, sp.b]), vs.tol)
         if planes is None:   # flat: all connecting segments in one plane, decided in 2-D
-            from raypath.visibility.planar import flat_visibility
-
             status, witness = flat_visibility(vs, sp, exclude, fa, fb)
             if status == Status.VISIBLE:
                 return Verdict(Status.VISIBLE, witness, cells)

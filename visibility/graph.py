@@ -225,7 +225,7 @@ def build_graph(scene, options: GraphOptions = GraphOptions(), progress=None) ->
     vs = VisibilityScene(scene, options.exact)
     F, W = vs.num_faces, vs.num_wedges
     report("side rules", 0.0)
-    cand = _side_rule_pairs(vs)
+    cand = side_rule_pair_arrays(vs)
     n_cand = len(cand[0])
     report("witness sampling", 0.1)
     witnessed, witness = _sample_witnesses(vs, cand, options)
@@ -325,7 +325,7 @@ def _node_points(vs: VisibilityScene) -> tuple[FloatArray, npt.NDArray[np.bool_]
     return out, valid
 
 
-def _side_rule_pairs(vs: VisibilityScene):
+def side_rule_pair_arrays(vs: VisibilityScene):
     """Unordered candidate pairs (a < b) with sides that pass the side rules (vectorised).
 
     Returns arrays ``(a, side_a, b, side_b)``; sides are +-1 for faces, 0 for wedges.

@@ -1,7 +1,8 @@
 """Compiled inner loops of the exact visibility test (numba, with a pure-Python fallback).
 
 Each kernel is plain scalar Python over numpy arrays, compiled with numba when it
-is installed and :data:`ENABLED`; otherwise the same source runs as Python (the
+is installed and :data:`raypath.visibility.compiled.ENABLED` (:mod:`raypath.visibility.compiled`);
+otherwise the same source runs as Python (the
 reference: ``tests/test_visibility_kernels.py`` checks that both give identical
 results, and that a graph built either way is identical). Scalar loops in a fixed
 order, no fast-math: the compiled and the interpreted kernels round alike.
@@ -21,97 +22,14 @@ Kernels
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-try:   # optional accelerator; the Python fallback is the same code
-    import numba as _numba
-except ImportError:   # pragma: no cover - exercised where numba is absent
-    _numba = None
-
-ENABLED = _numba is not None and os.environ.get("RAYPATH_NO_JIT", "") in ("", "0")
-"""Whether the kernels run compiled (numba installed and ``RAYPATH_NO_JIT`` unset)."""
-
-
-def _jit(fn):
-    """Compile ``fn`` with numba (cached) when available; keep the Python original."""
-    if _numba is None:
-        fn.py_func = fn
-        return fn
-    compiled = _numba.njit(cache=True, nogil=True)(fn)
-    return compiled
-
-
-def use(kernel):
-    """The compiled kernel when :data:`ENABLED`, else its Python source."""
-    return kernel if ENABLED else kernel.py_func
+from raypath.visibility.clipping import clip_band, clip_chain
+from raypath.visibility.compiled import jit
 
 
 # ------------------------------------------------------------------ helpers
-@_jit
-def _signed(poly, n, normal, offset, tol, d, s):
-    """Float distances ``d`` and signs ``s`` (0 within tol) of poly[:n] to a plane."""
-    for i in range(n):
-        x = poly[i, 0] * normal[0] + poly[i, 1] * normal[1] + poly[i, 2] * normal[2] - offset
-        d[i] = x
-        if abs(x) <= tol:
-            s[i] = 0
-        elif x > 0:
-            s[i] = 1
-        else:
-            s[i] = -1
-
-
-@_jit
-def _clip_plane(poly, n, normal, offset, tol, out):
-    """Part of convex poly[:n] (polygon, or segment n = 2) in ``normal . x >= offset``.
-
-    Float classification with the band ``tol`` counted as on the plane (the
-    ``exact=False`` rule of :func:`raypath.visibility.exact.clip_polygon`). Writes into
-    ``out`` and returns the vertex count.
-    """
-    d = np.empty(n)
-    s = np.empty(n, dtype=np.int64)
-    _signed(poly, n, normal, offset, tol, d, s)
-    all_nonneg = True
-    all_nonpos = True
-    for i in range(n):
-        if s[i] < 0:
-            all_nonneg = False
-        if s[i] > 0:
-            all_nonpos = False
-    m = 0
-    if all_nonneg:
-        for i in range(n):
-            out[m, :] = poly[i, :]
-            m += 1
-        return m
-    if all_nonpos:
-        for i in range(n):
-            if s[i] == 0:
-                out[m, :] = poly[i, :]
-                m += 1
-        return m
-    closed = n > 2
-    for i in range(n):
-        j = (i + 1) % n
-        if s[i] >= 0:
-            out[m, :] = poly[i, :]
-            m += 1
-        if (closed or j > i) and s[i] * s[j] < 0:
-            den = d[i] - d[j]
-            if den != 0 and d[i] * d[j] < 0:
-                t = min(max(d[i] / den, 0.0), 1.0)
-            else:
-                t = 0.5
-            for k in range(3):
-                out[m, k] = poly[i, k] + t * (poly[j, k] - poly[i, k])
-            m += 1
-    return m
-
-
-@_jit
+@jit
 def _area(poly, n):
     """Area of the planar polygon poly[:n] [m^2] (0 for fewer than 3 vertices)."""
     if n < 3:
@@ -132,7 +50,7 @@ def _area(poly, n):
     return 0.5 * np.sqrt(sx * sx + sy * sy + sz * sz)
 
 
-@_jit
+@jit
 def _any_positive(poly, n, normal, offset, tol):
     for i in range(n):
         x = poly[i, 0] * normal[0] + poly[i, 1] * normal[1] + poly[i, 2] * normal[2] - offset
@@ -142,7 +60,7 @@ def _any_positive(poly, n, normal, offset, tol):
 
 
 # ------------------------------------------------------------------ kernels
-@_jit
+@jit
 def _contains_all(poly, n, pts, tol):
     """Whether every point of ``pts`` lies within tol of the plane of poly[:n] (Newell)."""
     nx = 0.0
@@ -166,7 +84,7 @@ def _contains_all(poly, n, pts, tol):
     return True
 
 
-@_jit
+@jit
 def clip_occluders(polys, counts, cand, planes, na, oa, nb, ob, tol, pa, pb):
     """Clip candidate occluder pieces to the region between the two primitives.
 
@@ -221,9 +139,9 @@ def clip_occluders(polys, counts, cand, planes, na, oa, nb, ob, tol, pa, pb):
             continue
         if _contains_all(poly, n, pa, tol) or _contains_all(poly, n, pb, tol):
             continue
-        k = _clip_plane(poly, n, na, oa, tol, tmp)
+        k = clip_band(poly, n, na, oa, tol, tmp)
         if k >= 3:
-            k = _clip_plane(tmp.copy(), k, nb, ob, tol, tmp)
+            k = clip_band(tmp.copy(), k, nb, ob, tol, tmp)
         if k < 3:
             continue
         a = _area(tmp, k)
@@ -238,44 +156,7 @@ def clip_occluders(polys, counts, cand, planes, na, oa, nb, ob, tol, pa, pb):
     return keep, out, out_n, area
 
 
-@_jit
-def _clip_strict(poly, n, g, c, out):
-    """Part of poly[:n] (polygon, segment or point) with ``x . g > c`` (float, strict)."""
-    d = np.empty(n)
-    nkeep = 0
-    for i in range(n):
-        d[i] = poly[i, 0] * g[0] + poly[i, 1] * g[1] + poly[i, 2] * g[2] - c
-        if d[i] > 0:
-            nkeep += 1
-    m = 0
-    if nkeep == n:
-        for i in range(n):
-            out[i, :] = poly[i, :]
-        return n
-    if nkeep == 0:
-        return 0
-    if n == 1:
-        return 0
-    last = n if n > 2 else 1
-    for i in range(last):
-        j = (i + 1) % n
-        ki = d[i] > 0
-        kj = d[j] > 0
-        if ki:
-            out[m, :] = poly[i, :]
-            m += 1
-        if ki != kj:
-            t = d[i] / (d[i] - d[j])
-            for k in range(3):
-                out[m, k] = poly[i, k] + t * (poly[j, k] - poly[i, k])
-            m += 1
-    if n == 2 and d[1] > 0:
-        out[m, :] = poly[1, :]
-        m += 1
-    return m
-
-
-@_jit
+@jit
 def cell_candidates(pts, free_piece, G, C, limit, forward, out_a, out_b, start):
     """Witness candidates for fixed probe points ``pts`` (p, 3) on one piece.
 
@@ -289,6 +170,7 @@ def cell_candidates(pts, free_piece, G, C, limit, forward, out_a, out_b, start):
     J = G.shape[1]
     buf = np.empty((v + J + 2, 3))
     nxt = np.empty((v + J + 2, 3))
+    dist = np.empty(v + J + 2)
     row = start
     for k in range(pts.shape[0]):
         if row >= limit:
@@ -297,7 +179,10 @@ def cell_candidates(pts, free_piece, G, C, limit, forward, out_a, out_b, start):
         for i in range(v):
             buf[i, :] = free_piece[i, :]
         for j in range(J):
-            n = _clip_strict(buf, n, G[k, j], C[k, j], nxt)
+            g = G[k, j]
+            for i in range(n):
+                dist[i] = buf[i, 0] * g[0] + buf[i, 1] * g[1] + buf[i, 2] * g[2] - C[k, j]
+            n = clip_chain(buf, n, dist, nxt, False, False)
             if n == 0:
                 break
             for i in range(n):
@@ -324,7 +209,7 @@ def cell_candidates(pts, free_piece, G, C, limit, forward, out_a, out_b, start):
     return row
 
 
-@_jit
+@jit
 def interior_direction(C, iterations):
     """Perceptron search for u with ``C @ u > 1e-6 |u|`` (rows of C unit vectors).
 
@@ -362,7 +247,7 @@ def interior_direction(C, iterations):
     return u, False
 
 
-@_jit
+@jit
 def candidate_adjacent_pairs(tight, P, N, need):
     """Positive-negative generator pairs whose common tight set has >= ``need`` members.
 
@@ -389,7 +274,7 @@ def candidate_adjacent_pairs(tight, P, N, need):
     return ii[:n], jj[:n]
 
 
-@_jit
+@jit
 def closest_hits(o, d, t_min, t_max, a, e1, e2):
     """Brute-force float64 closest hit of each ray against every triangle.
 
@@ -435,7 +320,7 @@ def closest_hits(o, d, t_min, t_max, a, e1, e2):
     return best, best_tri, best_u, best_v
 
 
-@_jit
+@jit
 def _popcount(x):
     """Number of set bits of a uint64 (SWAR)."""
     x = x - ((x >> np.uint64(1)) & np.uint64(0x5555555555555555))
@@ -444,7 +329,7 @@ def _popcount(x):
     return (x * np.uint64(0x0101010101010101)) >> np.uint64(56)
 
 
-@_jit
+@jit
 def candidate_adjacent_pairs_packed(words, P, N, need):
     """:func:`candidate_adjacent_pairs` on incidence rows packed into uint64 words (m, w)."""
     nw = words.shape[1]
@@ -465,7 +350,7 @@ def candidate_adjacent_pairs_packed(words, P, N, need):
     return ii[:n], jj[:n]
 
 
-@_jit
+@jit
 def side_products_one_sign(gens, tol):
     """Whether all side products ``side(g_i, g_j)`` of rows (m, 6) are >= -tol, or all <= tol."""
     m = gens.shape[0]
@@ -484,7 +369,7 @@ def side_products_one_sign(gens, tol):
     return True
 
 
-@_jit
+@jit
 def hull_planes_small(pts, tol):
     """Supporting planes of the convex hull of a few points (n, 3), by all triples.
 

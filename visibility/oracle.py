@@ -22,7 +22,8 @@ import time
 import numpy as np
 
 from raypath.visibility.exact import VisibilityScene
-from raypath.visibility.graph import GRAPH_FORMAT, VisibilityGraph, _side_rule_pairs, node_samples
+from raypath.visibility.graph import (GRAPH_FORMAT, VisibilityGraph, node_samples,
+                                      side_rule_pair_arrays)
 from raypath.visibility.raycast import END_OFFSET
 
 
@@ -67,7 +68,7 @@ def oracle_graph(scene, rays_per_side: int = 2000, seed: int = 0) -> VisibilityG
             if key not in arcs:
                 arcs[key] = (0, o[i], q[i])
     # wedge arcs: not sampled, kept from the side rules (unproven)
-    a, sa, b, sb = _side_rule_pairs(vs)
+    a, sa, b, sb = side_rule_pair_arrays(vs)
     for x, sx, y, sy in zip(a, sa, b, sb):
         if x >= F or y >= F:
             arcs[(int(x), int(sx), int(y), int(sy))] = (1, None, None)

@@ -39,6 +39,10 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from raypath.visibility import compiled
+from raypath.visibility.clipping import clip_chain, clip_open
+from raypath.visibility.status import Status
+
 FloatArray = npt.NDArray[np.float64]
 
 MAX_PIECES = 4000
@@ -217,10 +221,8 @@ def subtract(region: FloatArray, blockers: list[tuple[float, FloatArray, float, 
 def flat_visibility(vs, sp, exclude: tuple[int, ...], face_a: int, face_b: int):
     """Exact verdict for a flat sub-pair (see the module docstring).
 
-    Returns ``(status, witness)`` with ``status`` a :class:`raypath.visibility.exact.Status`.
+    Returns ``(status, witness)`` with ``status`` a :class:`raypath.visibility.status.Status`.
     """
-    from raypath.visibility.exact import Status
-
     pts3 = np.concatenate([sp.a, sp.b])
     frame = plane_frame(pts3, vs.tol)
     if frame is None or len(sp.b) != 2 or len(sp.a) > 2:
@@ -310,9 +312,8 @@ def _clip_strip(seg: FloatArray, line_a: FloatArray, line_b: FloatArray) -> Floa
         f = _h(seg) @ line
         if f[0] <= 0 and f[1] <= 0:
             return None     # outside, or touching the strip at one point at most
-        if f[0] * f[1] < 0:
-            x = seg[0] + f[0] / (f[0] - f[1]) * (seg[1] - seg[0])
-            seg = np.array([x, seg[1]]) if f[0] < 0 else np.array([seg[0], x])
+        out = np.empty((3, 2))
+        seg = out[:compiled.use(clip_chain)(seg, 2, f, out, True, False)]
     return seg
 
 
@@ -333,8 +334,6 @@ def _ends(L: FloatArray, A: FloatArray, line_a: FloatArray, line_b: FloatArray):
 
 def _touches(a: FloatArray, b: FloatArray, poly: FloatArray, tol: float) -> bool:
     """Whether the 2-D segment a-b comes within tol of an in-plane convex polygon (k, 2)."""
-    from raypath.visibility.exact import _clip_float
-
     seg = np.column_stack([np.stack([a, b]), np.zeros(2)])
     k = len(poly)
     area = sum(poly[i, 0] * poly[(i + 1) % k, 1] - poly[(i + 1) % k, 0] * poly[i, 1]
@@ -346,7 +345,7 @@ def _touches(a: FloatArray, b: FloatArray, poly: FloatArray, tol: float) -> bool
         if ne == 0:
             continue
         inward = orient * np.array([-e[1], e[0], 0.0]) / ne
-        seg = _clip_float(seg, inward, float(inward[:2] @ poly[i]) - tol)
+        seg = clip_open(seg, inward, float(inward[:2] @ poly[i]) - tol)
         if len(seg) == 0:
             return False
     return True

@@ -255,9 +255,9 @@ class RayCaster:
         return hits, confirmed
 
     def _numpy_closest(self, o, d, t_min, t_max) -> RayHits:
-        from raypath.visibility import kernels
+        from raypath.visibility import compiled, kernels
 
-        if kernels.ENABLED and len(o):   # the same arithmetic, compiled
+        if compiled.ENABLED and len(o):   # the same arithmetic, compiled
             best, best_tri, best_u, best_v = kernels.closest_hits(
                 np.ascontiguousarray(o), np.ascontiguousarray(d), np.ascontiguousarray(t_min),
                 np.ascontiguousarray(t_max), self._a, self._e1, self._e2)

@@ -300,7 +300,7 @@ class Tunnel:
         cylinder, full torus).
         """
         if surface.kind in ("plane", "facet"):
-            return _plane_exit(surface.point, surface.axis, origins, directions)
+            return plane_exit(surface.point, surface.axis, origins, directions)
         if surface.kind == "cylinder":
             return _cylinder_exit(surface, origins, directions)
         return _torus_exit(surface, origins, directions, on_surface)
@@ -401,7 +401,9 @@ def _facet_shading(s: Surface, x: FloatArray) -> tuple[FloatArray, FloatArray]:
     return raw, grad
 
 
-def _plane_exit(point: FloatArray, normal: FloatArray, o: FloatArray, d: FloatArray) -> FloatArray:
+def plane_exit(point: FloatArray, normal: FloatArray, o: FloatArray, d: FloatArray) -> FloatArray:
+    """Ray parameters t (n,) where rays ``o + t d`` (n, 3) leave through the plane of
+    ``point`` and outward ``normal`` (inf where they run parallel or away from it)."""
     dn = d @ normal
     with np.errstate(divide="ignore", invalid="ignore"):
         t = ((point - o) @ normal) / dn

@@ -41,7 +41,7 @@ runs without it).
 Convex pieces: a face whose convex hull has the area of its triangles is one piece
 (its hull), any other face contributes its triangles. Clipping and projection run in
 compiled kernels (numba; the same source runs as Python when numba is absent, see
-:mod:`raypath.visibility.kernels`); polygon booleans use shapely (GEOS).
+:mod:`raypath.visibility.compiled`); polygon booleans use shapely (GEOS).
 """
 
 from __future__ import annotations
@@ -52,12 +52,14 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from raypath.visibility.kernels import _jit, use
+from raypath.simulator.interactions import InteractionType
+from raypath.visibility.clipping import clip_chain, ring_box_moments
+from raypath.visibility.compiled import jit, use
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-REFLECTION = 1
+REFLECTION = int(InteractionType.REFLECTION)   # a plain int: numba compiles it as a constant
 PLANE_TOLERANCE = 1e-9
 """Relative distance (to the scene size) of an image to the receiver plane below which
 a candidate is degenerate (its rays lie in the plane)."""
@@ -128,7 +130,7 @@ def _area3(poly: FloatArray, normal: FloatArray) -> float:
 
 
 # ------------------------------------------------------------------ kernels
-@_jit
+@jit
 def _clip_project(verts, count, job_piece, job_set, set_a, set_b, set_planes, set_nplanes,
                   set_apex, height, out, out_count):
     """Unfold, clip and project pieces: job ``n`` maps piece ``job_piece[n]`` by
@@ -140,6 +142,7 @@ def _clip_project(verts, count, job_piece, job_set, set_a, set_b, set_planes, se
     cap = verts.shape[1] + set_planes.shape[1] + 1
     cur = np.empty((cap, 3))
     nxt = np.empty((cap, 3))
+    dist = np.empty(cap)
     row = 0
     for n in range(job_piece.shape[0]):
         q = job_piece[n]
@@ -154,23 +157,9 @@ def _clip_project(verts, count, job_piece, job_set, set_a, set_b, set_planes, se
             py = set_planes[s, p, 1]
             pz = set_planes[s, p, 2]
             d = set_planes[s, p, 3]
-            k = 0
-            prev = m - 1
-            sp = px * cur[prev, 0] + py * cur[prev, 1] + pz * cur[prev, 2] - d
             for v in range(m):
-                sv = px * cur[v, 0] + py * cur[v, 1] + pz * cur[v, 2] - d
-                if (sv > 0.0) != (sp > 0.0):
-                    t = sp / (sp - sv)
-                    for c in range(3):
-                        nxt[k, c] = cur[prev, c] + t * (cur[v, c] - cur[prev, c])
-                    k += 1
-                if sv > 0.0:
-                    for c in range(3):
-                        nxt[k, c] = cur[v, c]
-                    k += 1
-                prev = v
-                sp = sv
-            m = k
+                dist[v] = px * cur[v, 0] + py * cur[v, 1] + pz * cur[v, 2] - d
+            m = clip_chain(cur, m, dist, nxt, False, True)
             for v in range(m):
                 for c in range(3):
                     cur[v, c] = nxt[v, c]
@@ -189,7 +178,7 @@ def _clip_project(verts, count, job_piece, job_set, set_a, set_b, set_planes, se
     return row
 
 
-@_jit
+@jit
 def _beam_boxes(planes, nplanes, set_inv, set_b, slack, pad, limit, out_box, out_state):
     """Real-frame boxes of the occluder clipping regions (see :func:`_occluder_jobs`).
 
@@ -355,7 +344,7 @@ def _beam_boxes(planes, nplanes, set_inv, set_b, slack, pad, limit, out_box, out
         out_state[s] = 1
 
 
-@_jit
+@jit
 def _bucket_fill(piece_box, origin, inv_cell, dims, cell_start, fill, items):
     """Uniform bucket grid over piece boxes (Q, 6): with ``fill`` false, the number of
     pieces of each cell into ``cell_start[1:]``; with ``fill`` true (``cell_start`` the
@@ -380,7 +369,7 @@ def _bucket_fill(piece_box, origin, inv_cell, dims, cell_start, fill, items):
                         cell_start[c + 1] += 1
 
 
-@_jit
+@jit
 def _cell_index(x, origin, inv_cell, n):
     """Bucket of coordinate ``x`` along one axis, clamped to ``[0, n)`` (monotone)."""
     t = (x - origin) * inv_cell
@@ -391,7 +380,7 @@ def _cell_index(x, origin, inv_cell, n):
     return int(t)
 
 
-@_jit
+@jit
 def _select_pieces(set_box, set_state, own_lo, own_hi, piece_box, piece_face, origin,
                    inv_cell, dims, cell_start, items, stamp, fill, start, out):
     """Pieces to clip per set: those whose box overlaps the set's box (state 1; all
@@ -444,59 +433,7 @@ def _select_pieces(set_box, set_state, own_lo, own_hi, piece_box, piece_face, or
             out[s] = m
 
 
-@_jit
-def _ring_clip_moments(xy, start, stop, bx0, by0, bx1, by1, buf_a, buf_b):
-    """Signed area and first moments (A, Sx, Sy) of ring ``xy[start:stop]`` clipped to
-    the box (Sutherland-Hodgman; exact for the area and moments of non-convex rings)."""
-    m = stop - start
-    for v in range(m):
-        buf_a[v, 0] = xy[start + v, 0]
-        buf_a[v, 1] = xy[start + v, 1]
-    for e in range(4):
-        k = 0
-        if m == 0:
-            break
-        prev = m - 1
-        for v in range(m):
-            if e == 0:
-                sv = buf_a[v, 0] - bx0
-                sp = buf_a[prev, 0] - bx0
-            elif e == 1:
-                sv = bx1 - buf_a[v, 0]
-                sp = bx1 - buf_a[prev, 0]
-            elif e == 2:
-                sv = buf_a[v, 1] - by0
-                sp = buf_a[prev, 1] - by0
-            else:
-                sv = by1 - buf_a[v, 1]
-                sp = by1 - buf_a[prev, 1]
-            if (sv >= 0.0) != (sp >= 0.0):
-                t = sp / (sp - sv)
-                buf_b[k, 0] = buf_a[prev, 0] + t * (buf_a[v, 0] - buf_a[prev, 0])
-                buf_b[k, 1] = buf_a[prev, 1] + t * (buf_a[v, 1] - buf_a[prev, 1])
-                k += 1
-            if sv >= 0.0:
-                buf_b[k, 0] = buf_a[v, 0]
-                buf_b[k, 1] = buf_a[v, 1]
-                k += 1
-            prev = v
-        m = k
-        for v in range(m):
-            buf_a[v, 0] = buf_b[v, 0]
-            buf_a[v, 1] = buf_b[v, 1]
-    area = 0.0
-    sx = 0.0
-    sy = 0.0
-    for v in range(m):
-        w = (v + 1) % m
-        cr = buf_a[v, 0] * buf_a[w, 1] - buf_a[w, 0] * buf_a[v, 1]
-        area += cr
-        sx += (buf_a[v, 0] + buf_a[w, 0]) * cr
-        sy += (buf_a[v, 1] + buf_a[w, 1]) * cr
-    return 0.5 * area, sx / 6.0, sy / 6.0
-
-
-@_jit
+@jit
 def _raster(xy, ring_start, ring_sign, cand_ring, cand_box, x0, y0, h, out_start,
             out_cell_x, out_cell_y, out_frac, out_cx, out_cy, out_full):
     """Cells of each candidate's lit polygon (rings ``cand_ring[c]:cand_ring[c+1]``, each
@@ -562,7 +499,7 @@ def _raster(xy, ring_start, ring_sign, cand_ring, cand_box, x0, y0, h, out_start
                     sx = 0.0
                     sy = 0.0
                     for r in range(cand_ring[c], cand_ring[c + 1]):
-                        ar, mx, my = _ring_clip_moments(xy, ring_start[r], ring_start[r + 1],
+                        ar, mx, my = ring_box_moments(xy, ring_start[r], ring_start[r + 1],
                                                         bx0, by0, bx0 + h, by0 + h, buf_a, buf_b)
                         area += ring_sign[r] * ar
                         sx += ring_sign[r] * mx
@@ -712,7 +649,7 @@ def _ring_area_box(xy: FloatArray, start: IntArray, count: IntArray
     return area, box
 
 
-@_jit
+@jit
 def _area_box(xy, start, count, area, box):
     """Kernel of :func:`_ring_area_box` (shoelace; min/max)."""
     for r in range(count.shape[0]):

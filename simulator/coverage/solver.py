@@ -56,12 +56,15 @@ import numpy.typing as npt
 
 from raypath.physics.materials import SPEED_OF_LIGHT
 from raypath.simulator.paths import diffraction
-from raypath.simulator.paths.candidates import (INTERACTION_CODES, BeamPruned, FaceGeometry,
-                                                get_generator)
+from raypath.simulator.paths.candidates import BeamPruned, FaceGeometry
+from raypath.simulator.paths.pruning import get_generator
+from raypath.simulator.interactions import INTERACTION_LETTERS
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.paths.geometry import PathGeometry, Receivers, Transmitter
-from raypath.simulator.paths.solver import (PathSolver, _receiver_tiles, candidate_images,
-                                            solve_candidates, solve_pairs)
+from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.tiling import receiver_tiles
+from raypath.simulator.paths.candidates import candidate_images
+from raypath.simulator.paths.image_method import solve_candidates, solve_pairs
 from raypath.simulator.paths.field import path_response
 
 FloatArray = npt.NDArray[np.float64]
@@ -333,7 +336,7 @@ def _trace_points(scene, tree: PathTree, tx: FloatArray, pts: FloatArray, los: b
         parts.append((r, np.zeros((len(r), 0), np.int64), np.zeros((len(r), 0), np.uint8), v,
                       np.full(len(r), -1, np.int64)))
     if tree.groups and len(pts):
-        tiles = _receiver_tiles(pts)
+        tiles = receiver_tiles(pts)
         for (faces, types, images), offset in zip(tree.groups, tree.offsets):
             if images is None:
                 c, r, v = diffraction.solve_candidates(geometry, tree.wedges, caster, tx, pts,
@@ -919,7 +922,7 @@ def _key_codes(key: IntArray, tree: PathTree, registry: dict[str, int]) -> IntAr
         else:
             g = int(np.searchsorted(offsets, k, side="right") - 1)
             row = tree.groups[g][1][k - offsets[g]]
-            name = "".join(INTERACTION_CODES[int(c)] for c in row)
+            name = "".join(INTERACTION_LETTERS[int(c)] for c in row)
         codes.append(registry.setdefault(name, len(registry)))
     return np.asarray(codes, dtype=np.int64)[inverse.reshape(-1)]
 

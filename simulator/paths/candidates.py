@@ -39,15 +39,11 @@ import numpy as np
 import numpy.typing as npt
 
 from raypath.simulator.errors import RaypathError
+from raypath.simulator.interactions import InteractionType
 
 IntArray = npt.NDArray[np.int64]
 FloatArray = npt.NDArray[np.float64]
 
-REFLECTION = 1
-TRANSMISSION = 2
-DIFFRACTION = 3
-INTERACTION_CODES = {REFLECTION: "R", TRANSMISSION: "T", DIFFRACTION: "D"}
-"""Interaction type codes (uint8) and their letters; 0 is never stored (masked instead)."""
 
 BEAM_TOLERANCE = 1e-7
 """A face is outside a beam only if outside by more than this fraction of the scene size."""
@@ -248,7 +244,7 @@ def candidate_images(geometry: FaceGeometry, tx: FloatArray, faces: IntArray,
         f = faces[:, i]
         prev = images[:, i]
         dist = np.einsum("ij,ij->i", prev, geometry.normal[f]) - geometry.offset[f]
-        refl = (types[:, i] == REFLECTION)[:, None]
+        refl = (types[:, i] == InteractionType.REFLECTION)[:, None]
         images[:, i + 1] = np.where(refl, prev - 2.0 * dist[:, None] * geometry.normal[f], prev)
     return images
 
@@ -300,9 +296,9 @@ class _TreeExpansion:
         faces = np.zeros((1, 0), dtype=np.int64)
         types = np.zeros((1, 0), dtype=np.uint8)
         images = np.asarray(source, dtype=np.float64).reshape(1, 3)
-        counts = {c: np.zeros(1, dtype=np.int64) for c in (REFLECTION, TRANSMISSION, DIFFRACTION)}
-        limits = {REFLECTION: max_num_reflections, TRANSMISSION: max_num_transmissions,
-                  DIFFRACTION: max_num_diffractions}
+        counts = {c: np.zeros(1, dtype=np.int64) for c in (InteractionType.REFLECTION, InteractionType.TRANSMISSION, InteractionType.DIFFRACTION)}
+        limits = {InteractionType.REFLECTION: max_num_reflections, InteractionType.TRANSMISSION: max_num_transmissions,
+                  InteractionType.DIFFRACTION: max_num_diffractions}
         last = np.full(1, -1, dtype=np.int64)
         wedge_faces = geometry.wedge_faces
         groups: list[CandidateGroup] = []
@@ -330,17 +326,17 @@ class _TreeExpansion:
             is_wedge = child >= n_faces
             new_f, new_t, new_img, new_last = [], [], [], []
             new_counts: dict[int, list] = {c: [] for c in counts}
-            for code in (REFLECTION, TRANSMISSION, DIFFRACTION):
+            for code in (InteractionType.REFLECTION, InteractionType.TRANSMISSION, InteractionType.DIFFRACTION):
                 sel = (counts[code][parent] < limits[code]) & (
-                    is_wedge if code == DIFFRACTION else ~is_wedge)
+                    is_wedge if code == InteractionType.DIFFRACTION else ~is_wedge)
                 p, c = parent[sel], child[sel]
-                prim = c - n_faces if code == DIFFRACTION else c
+                prim = c - n_faces if code == InteractionType.DIFFRACTION else c
                 new_f.append(np.concatenate([faces[p], prim[:, None]], axis=1))
                 new_t.append(np.concatenate([types[p], np.full((len(p), 1), code, np.uint8)], 1))
                 img = images[p]
-                if code == REFLECTION:
+                if code == InteractionType.REFLECTION:
                     img = _reflect(img, geometry.normal[c], geometry.offset[c])
-                elif code == DIFFRACTION:
+                elif code == InteractionType.DIFFRACTION:
                     img = np.full_like(img, np.nan)     # no image source past an edge
                 new_img.append(img)
                 new_last.append(c)
@@ -459,39 +455,3 @@ class BeamPruned(_TreeExpansion):
         return out
 
 
-class _GraphPruned:
-    """Pruning by the visibility graph, resolved per scene (:meth:`for_scene`).
-
-    The graph of a scene is loaded from the on-disk cache, or built there on first
-    use (:func:`raypath.simulator.io.visibility_cache.cached_graph`; seconds for a street
-    canyon, minutes for hundreds of faces); the generator of the last scene is kept.
-    """
-
-    name = "graph"
-
-    def __init__(self) -> None:
-        self._last: tuple[str, CandidateGenerator] | None = None
-
-    def for_scene(self, scene) -> CandidateGenerator:
-        if self._last is None or self._last[0] != scene.content_hash:
-            from raypath.simulator.paths.graph_pruning import GraphPruned
-            from raypath.simulator.io.visibility_cache import cached_graph
-
-            graph, _ = cached_graph(scene)
-            self._last = (scene.content_hash, GraphPruned(graph, scene))
-        return self._last[1]
-
-    def generate(self, *args, **kwargs):
-        raise RaypathError("graph pruning needs the scene: call for_scene(scene) first")
-
-
-GENERATORS: dict[str, type] = {"none": BruteForce, "beam": BeamPruned, "graph": _GraphPruned}
-"""Registered candidate generators by pruning name."""
-
-
-def get_generator(name: str) -> CandidateGenerator:
-    try:
-        return GENERATORS[name]()
-    except KeyError:
-        raise RaypathError(f"unknown pruning {name!r}; use one of "
-                           f"{', '.join(GENERATORS)}") from None

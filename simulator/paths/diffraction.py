@@ -75,8 +75,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from raypath.simulator.paths.candidates import (DIFFRACTION, REFLECTION, FaceGeometry,
-                                                candidate_images, plane_crossing)
+from raypath.simulator.interactions import InteractionType
+from raypath.simulator.paths.candidates import (CandidateGroup, FaceGeometry, candidate_images,
+                                                plane_crossing)
+from raypath.simulator.paths.image_method import cone_planes
+from raypath.simulator.tiling import receiver_tiles, tile_pairs
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -138,7 +141,7 @@ def _mirror_maps(geometry: FaceGeometry, faces: IntArray, types: npt.NDArray[np.
     h = np.broadcast_to(np.eye(3), (m, 3, 3)).copy()
     c = np.zeros((m, 3))
     for i in range(faces.shape[1]):
-        refl = types[:, i] == REFLECTION
+        refl = types[:, i] == InteractionType.REFLECTION
         if not refl.any():
             continue
         n = geometry.normal[faces[:, i]]
@@ -357,7 +360,7 @@ def solve_group(geometry: FaceGeometry, wedges: WedgeArrays, caster, tx: FloatAr
     """Valid paths of candidates ``prims``/``types`` (C, j) with diffractions, over all receivers.
 
     Returns ``(rx_index (P,), prims (P, j), types (P, j), points (P, j, 3))`` like
-    :func:`raypath.simulator.paths.solver._solve_group`; ``screen`` as in :func:`solve_candidates`.
+    :func:`raypath.simulator.paths.image_method.solve_group`; ``screen`` as in :func:`solve_candidates`.
     """
     j = prims.shape[1]
     c, r, p = solve_candidates(geometry, wedges, caster, tx, rx, prims, types, stats,
@@ -374,11 +377,11 @@ def solve_candidates(geometry: FaceGeometry, wedges: WedgeArrays, caster, tx: Fl
                      screen: bool = True, tiles=None) -> tuple[IntArray, IntArray, FloatArray]:
     """Valid (candidate, receiver) paths of diffracted candidates ``prims``/``types`` (C, j).
 
-    The interface of :func:`raypath.simulator.paths.solver.solve_candidates` (``pairs=None``: every
-    receiver) and of :func:`raypath.simulator.paths.solver.solve_pairs` (``pairs=(cidx, ridx)`` (P,)
+    The interface of :func:`raypath.simulator.paths.image_method.solve_candidates` (``pairs=None``: every
+    receiver) and of :func:`raypath.simulator.paths.image_method.solve_pairs` (``pairs=(cidx, ridx)`` (P,)
     into ``prims`` and ``rx``). ``screen`` applies :func:`_receiver_screen` first
     (lossless; ``False`` only for tests and timings); ``tiles`` are
-    :func:`raypath.simulator.paths.solver._receiver_tiles` of ``rx`` (made here when needed).
+    :func:`raypath.simulator.tiling.receiver_tiles` of ``rx`` (made here when needed).
 
     Returns
     -------
@@ -393,11 +396,10 @@ def solve_candidates(geometry: FaceGeometry, wedges: WedgeArrays, caster, tx: Fl
     inverse = inverse.reshape(-1)
     if pairs is None and screen and len(rx) and n_c:
         if tiles is None:
-            from raypath.simulator.paths.solver import _receiver_tiles
-            tiles = _receiver_tiles(rx)
+            tiles = receiver_tiles(rx)
     for k in range(len(patterns)):
         rows = np.flatnonzero(inverse == k)
-        limit = PAIR_LIMIT if np.count_nonzero(patterns[k] == DIFFRACTION) == 1 else NEWTON_PAIRS
+        limit = PAIR_LIMIT if np.count_nonzero(patterns[k] == InteractionType.DIFFRACTION) == 1 else NEWTON_PAIRS
         if pairs is None:
             per = max(1, limit // max(len(rx), 1))
             chunks = [(rows[c0:c0 + per], None) for c0 in range(0, len(rows), per)]
@@ -422,15 +424,6 @@ SCREEN_ANGLE_SLACK = 1e-7
 """Slack [rad] of the receiver-side Keller screen: it only removes clear misses."""
 SCREEN_CHUNK = 1 << 17
 """(candidate, receiver tile) pairs of the receiver-side screen per batch; bounds memory."""
-
-
-def _cone_planes(hull: FloatArray, apex: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Unit inward normals (C, m, 3) and offsets (C, m) of the cones from ``apex`` (C, 3)
-    through the convex ``hull`` (C, m, 3) (``x`` inside: ``normal . x >= offset``; a
-    repeated padding vertex gives a zero normal, which never excludes)."""
-    from raypath.simulator.paths.solver import _cone_planes as cone_planes
-
-    return cone_planes(hull, apex)
 
 
 def _edge_angle(d: FloatArray, e: FloatArray) -> FloatArray:
@@ -503,8 +496,8 @@ def _receiver_screen(geometry: FaceGeometry, wedges: WedgeArrays, prims: IntArra
         # face, det(F_k - Q, F_k+1 - Q, X - Q) is affine in Q, so X outside that side
         # seen from both A and B is outside it from every Q on AB (ends on one side).
         hull = np.einsum("cji,cmj->cmi", h_i, geometry.hull[f] - c_i[:, None, :])
-        cone_a, off_a = _cone_planes(hull, a_pt)
-        cone_b, off_b = _cone_planes(hull, b_pt)
+        cone_a, off_a = cone_planes(hull, a_pt)
+        cone_b, off_b = cone_planes(hull, b_pt)
         usable = (side != 0)[:, None, None]
         cones.append((np.where(usable, cone_a, 0.0), off_a * usable[..., 0],
                       np.where(usable, cone_b, 0.0), off_b * usable[..., 0]))
@@ -534,7 +527,6 @@ def _receiver_screen(geometry: FaceGeometry, wedges: WedgeArrays, prims: IntArra
         return ok
 
     if cidx is None:
-        from raypath.simulator.paths.solver import _expand
         t = len(tiles.counts)
         per = max(1, SCREEN_CHUNK // t)
         keep_c, keep_t = [], []
@@ -544,7 +536,7 @@ def _receiver_screen(geometry: FaceGeometry, wedges: WedgeArrays, prims: IntArra
             ci, ti = np.nonzero(test(c, x, np.broadcast_to(tiles.radius, (len(c), t))))
             keep_c.append(c[ci, 0])
             keep_t.append(ti)
-        cidx, ridx = _expand(np.concatenate(keep_c), np.concatenate(keep_t), tiles)
+        cidx, ridx = tile_pairs(np.concatenate(keep_c), np.concatenate(keep_t), tiles)
     ok = test(cidx, back(rx[ridx], cidx), np.zeros(len(cidx)))
     return cidx[ok], ridx[ok]
 
@@ -553,7 +545,7 @@ def _solve_pattern(geometry, wedges, caster, tx, rx, prims, pattern, stats, lit_
                    pairs=None, screen=True, tiles=None):
     n_c, j = prims.shape
     tol = SIDE_TOLERANCE * geometry.scale
-    dpos = np.flatnonzero(pattern == DIFFRACTION)
+    dpos = np.flatnonzero(pattern == InteractionType.DIFFRACTION)
     m = len(dpos)
     bounds = np.concatenate([[-1], dpos, [j]])
     # Mirror maps of every face segment (per candidate).
@@ -659,7 +651,7 @@ def _solve_pattern(geometry, wedges, caster, tx, rx, prims, pattern, stats, lit_
     # Sides of face points; exterior sector (and shadow) of diffraction points.
     for i in range(j):
         prev, nxt = poly[:, i], poly[:, i + 2]
-        if pattern[i] == DIFFRACTION:
+        if pattern[i] == InteractionType.DIFFRACTION:
             w = prims[cidx, i]
             qi = poly[:, i + 1]
             for x in (prev, nxt):
@@ -674,7 +666,7 @@ def _solve_pattern(geometry, wedges, caster, tx, rx, prims, pattern, stats, lit_
             sp = np.einsum("ij,ij->i", prev, n) - d
             sn = np.einsum("ij,ij->i", nxt, n) - d
             ok &= (np.abs(sp) > tol) & (np.abs(sn) > tol)
-            ok &= (sp * sn > 0) if pattern[i] == REFLECTION else (sp * sn < 0)
+            ok &= (sp * sn > 0) if pattern[i] == InteractionType.REFLECTION else (sp * sn < 0)
     seg_len = np.linalg.norm(np.diff(poly, axis=1), axis=2)
     ok &= np.all(seg_len > tol, axis=1)
     keep = np.flatnonzero(ok)
@@ -712,7 +704,7 @@ def _grazing(geometry: FaceGeometry, wedges: WedgeArrays, poly: FloatArray, prim
         return bad
     own = np.full((m, jp2, 2), -1, dtype=np.int64)          # faces each path point sits on
     for i in range(jp2 - 2):
-        if pattern[i] == DIFFRACTION:
+        if pattern[i] == InteractionType.DIFFRACTION:
             own[:, i + 1, 0] = wedges.face0[prims[:, i]]
             own[:, i + 1, 1] = wedges.facen[prims[:, i]]
         else:
@@ -768,7 +760,7 @@ def _occluded(geometry, wedges, caster, poly, prims, pattern) -> npt.NDArray[np.
     excl = np.full((m, jp2), -1, dtype=np.int64)
     nudge = EDGE_NUDGE * geometry.scale
     for i in range(j):
-        if pattern[i] == DIFFRACTION:
+        if pattern[i] == InteractionType.DIFFRACTION:
             w = prims[:, i]
             pts[:, i + 1] = poly[:, i + 1] + nudge * wedges.bisector[w]
             excl[:, i + 1] = wedges.face0[w]
@@ -782,9 +774,7 @@ def _occluded(geometry, wedges, caster, poly, prims, pattern) -> npt.NDArray[np.
 
 def split_group(group):
     """``(without, with)`` diffractions: the rows of a :class:`CandidateGroup` split in two."""
-    from raypath.simulator.paths.candidates import CandidateGroup
-
-    has = np.any(group.types == DIFFRACTION, axis=1)
+    has = np.any(group.types == InteractionType.DIFFRACTION, axis=1)
     if not has.any():
         return group, CandidateGroup(group.faces[:0], group.types[:0])
     return (CandidateGroup(group.faces[~has], group.types[~has]),

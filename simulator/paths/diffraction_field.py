@@ -92,7 +92,7 @@ import numpy.typing as npt
 
 from raypath.physics import utd
 from raypath.physics.polarization import interface_operator
-from raypath.simulator.paths.candidates import DIFFRACTION, REFLECTION
+from raypath.simulator.interactions import InteractionType
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.paths.surfaces import face_coefficients
 
@@ -206,12 +206,12 @@ def diffraction_geometry(scene, geometry, kinematics) -> DiffractionGeometry:
             break
         live = np.flatnonzero(g.num_interactions > i)
         t = g.types[live, i]
-        refl = live[t == REFLECTION]
+        refl = live[t == InteractionType.REFLECTION]
         if len(refl):
             nrm = faces.normal[g.primitives[refl, i]]
             for v in (beta_dir, phi_dir):
                 v[refl] -= 2.0 * np.einsum("ij,ij->i", v[refl], nrm)[:, None] * nrm
-        rows = live[t == DIFFRACTION]
+        rows = live[t == InteractionType.DIFFRACTION]
         if not len(rows):
             continue
         wid = g.primitives[rows, i]
@@ -253,7 +253,7 @@ def diffraction_geometry(scene, geometry, kinematics) -> DiffractionGeometry:
     nxt = g.num_interactions + 1
     for i in range(w - 1, -1, -1):
         anchor_after[:, i] = nxt
-        is_d = (g.num_interactions > i) & (g.types[:, i] == DIFFRACTION)
+        is_d = (g.num_interactions > i) & (g.types[:, i] == InteractionType.DIFFRACTION)
         nxt = np.where(is_d, i + 1, nxt)
     cols: dict[str, list] = {k: [] for k in ("path", "slot", "wedge", "n", "beta0", "phi_prime",
                                              "phi", "L", "A", "k_in", "k_out", "e", "n0", "nn",
@@ -453,7 +453,7 @@ def _boundary_sides(g, path, slot, n, phi, phi_prime, face0, facen, offset_m, sc
     queries.append(_path_keys(g.rx[p], cnt - 1, t_isb, p_isb))
     for face in (face0[rows], facen[rows]):
         tt, pp = t.copy(), pr.copy()
-        tt[np.arange(len(rows)), i] = REFLECTION
+        tt[np.arange(len(rows)), i] = InteractionType.REFLECTION
         pp[np.arange(len(rows)), i] = face
         queries.append(_path_keys(g.rx[p], cnt, tt, pp))
     allk = np.concatenate([keys] + queries)
@@ -563,8 +563,8 @@ def _term_derivatives(dg: DiffractionGeometry, kl: FloatArray, wrt: str) -> list
     """d T_i / d phi or d phi' (Q, K) of the four terms (continuous through the boundaries)."""
     eps, _ = utd.boundary_offsets(dg.n, dg.phi, dg.phi_prime)        # (4, Q)
     n = dg.n[:, None]
-    slope = utd._D_EPS_D_PHI if wrt == "phi" else utd._D_EPS_D_PHI_PRIME
-    return [slope[i] * np.sqrt(kl) * utd._scaled_cot_f_derivative(
+    slope = utd.D_EPS_D_PHI if wrt == "phi" else utd.D_EPS_D_PHI_PRIME
+    return [slope[i] * np.sqrt(kl) * utd.scaled_cot_f_derivative(
         eps[i][:, None], n, kl, utd.BOUNDARY_TOL_RAD) for i in range(4)]
 
 

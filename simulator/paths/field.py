@@ -46,7 +46,7 @@ import numpy.typing as npt
 from raypath.physics.antennas import theta_phi, world_field_vector
 from raypath.physics.materials import SPEED_OF_LIGHT
 from raypath.physics.polarization import apply_interface, spherical_basis
-from raypath.simulator.paths.candidates import DIFFRACTION, REFLECTION
+from raypath.simulator.interactions import InteractionType
 from raypath.simulator.paths.diffraction_field import (diffraction_geometry,
                                                        diffraction_operators,
                                                        diffraction_slope_operators,
@@ -149,7 +149,7 @@ def interaction_operators(scene, geometry: PathGeometry, kinematics: PathKinemat
     faces = scene.faces
     warnings: list[str] = []
     d_op = slope = None
-    if np.any(g.types == DIFFRACTION):
+    if np.any(g.types == InteractionType.DIFFRACTION):
         dg = diffraction if diffraction is not None else diffraction_geometry(scene, g, kin)
         d_op = diffraction_operators(scene, dg, f, diffraction_model, surface_model)
         # DD paths: slope diffraction, accumulated beside op (diffraction_slope_operators)
@@ -171,7 +171,7 @@ def interaction_operators(scene, geometry: PathGeometry, kinematics: PathKinemat
                 op[dg.path[rows]] = d_op[rows] @ op[dg.path[rows]]
                 if slope is not None:
                     op[dg.path[r2]] += extra
-            live = live[g.types[live, i] != DIFFRACTION]
+            live = live[g.types[live, i] != InteractionType.DIFFRACTION]
         if not len(live):
             continue
         fid = g.primitives[live, i]
@@ -179,7 +179,7 @@ def interaction_operators(scene, geometry: PathGeometry, kinematics: PathKinemat
         normal = faces.normal[fid]
         cos_theta = np.clip(np.abs(np.einsum("ij,ij->i", normal, k_in)), 0.0, 1.0)
         theta = np.arccos(cos_theta)
-        refl = g.types[live, i] == REFLECTION
+        refl = g.types[live, i] == InteractionType.REFLECTION
         r_te, r_tm, t_te, t_tm = face_coefficients(scene, fid, theta, f, surface_model, warnings)
         c_s = np.where(refl[:, None], r_te, t_te)
         c_p = np.where(refl[:, None], r_tm, t_tm)
@@ -218,7 +218,7 @@ def path_response(scene, geometry: PathGeometry, frequencies_hz: npt.ArrayLike,
     tx = transmitter or Transmitter(tuple(geometry.transmitter))
     rxs = receivers or Receivers(geometry.receivers)
     kin = kinematics if kinematics is not None else PathKinematics.of(geometry)
-    dg = (diffraction_geometry(scene, geometry, kin) if np.any(geometry.types == DIFFRACTION)
+    dg = (diffraction_geometry(scene, geometry, kin) if np.any(geometry.types == InteractionType.DIFFRACTION)
           else None)
     op, warnings = interaction_operators(scene, geometry, kin, f, surface_model,
                                          diffraction_model, dg)

@@ -16,7 +16,9 @@ Every removed child is one that no valid path can use (the graph is lossless and
 the beam test conservative), so the path set is that of brute force; the tests in
 ``tests/test_visibility_paths.py`` compare all three modes.
 
-Use :func:`graph_path_solver` to get a configured :class:`raypath.simulator.paths.solver.PathSolver`.
+:class:`CachedGraphPruned` (pruning ``"graph"``) loads or builds the scene's graph on
+first use; :func:`raypath.simulator.paths.solver.graph_path_solver` gives a configured
+:class:`~raypath.simulator.paths.solver.PathSolver` with a given graph.
 """
 
 from __future__ import annotations
@@ -24,9 +26,12 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from raypath.simulator.paths.candidates import BeamPruned, CandidateGroup, FaceGeometry
+from raypath.simulator.errors import RaypathError
+from raypath.simulator.io.visibility_cache import cached_graph
+from raypath.simulator.paths.candidates import (BeamPruned, CandidateGenerator, CandidateGroup,
+                                                FaceGeometry)
 from raypath.visibility.exact import VisibilityScene
-from raypath.visibility.graph import GraphOptions, VisibilityGraph, visible_from_point
+from raypath.visibility.graph import VisibilityGraph, visible_from_point
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -101,21 +106,24 @@ class GraphPruned(BeamPruned):
         return keep
 
 
-def graph_path_solver(scene, graph: VisibilityGraph | None = None, *,
-                      options: GraphOptions = GraphOptions(), beam: bool = True, **solver_kwargs):
-    """A :class:`raypath.simulator.paths.solver.PathSolver` whose candidates are pruned by the graph.
+class CachedGraphPruned:
+    """Pruning by the visibility graph, resolved per scene (:meth:`for_scene`).
 
-    ``graph`` defaults to the cached graph of the scene (built on first use, see
-    :func:`raypath.simulator.io.visibility_cache.cached_graph`). Other keyword arguments go
-    to ``PathSolver``.
+    The graph of a scene is loaded from the on-disk cache, or built there on first
+    use (:func:`raypath.simulator.io.visibility_cache.cached_graph`; seconds for a street
+    canyon, minutes for hundreds of faces); the generator of the last scene is kept.
     """
-    from raypath.simulator.paths.solver import PathSolver
 
-    if graph is None:
-        from raypath.simulator.io.visibility_cache import cached_graph
+    name = "graph"
 
-        graph, _ = cached_graph(scene, options)
-    solver = PathSolver(pruning="beam", **solver_kwargs)
-    solver.generator = GraphPruned(graph, scene, beam=beam)
-    solver.pruning = "graph" if beam else "graph_only"
-    return solver
+    def __init__(self) -> None:
+        self._last: tuple[str, CandidateGenerator] | None = None
+
+    def for_scene(self, scene) -> CandidateGenerator:
+        if self._last is None or self._last[0] != scene.content_hash:
+            graph, _ = cached_graph(scene)
+            self._last = (scene.content_hash, GraphPruned(graph, scene))
+        return self._last[1]
+
+    def generate(self, *args, **kwargs):
+        raise RaypathError("graph pruning needs the scene: call for_scene(scene) first")

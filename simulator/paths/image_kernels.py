@@ -1,32 +1,25 @@
 """Compiled back-tracking of image-method candidates (numba, optional).
 
 :func:`backtrack` does for a batch of (candidate, receiver) pairs what the numpy code
-of :func:`raypath.simulator.paths.solver.solve_pairs` does before occlusion: the interaction points
+of :func:`raypath.simulator.paths.image_method.solve_pairs` does before occlusion: the interaction points
 from the receiver back towards the images, each inside its face (barycentric test on
 the face's triangles, inclusive by ``eps``), the neighbouring path points on the
 correct sides of each face, and no segment shorter than ``tol``. One pass per pair,
 no temporaries, stopping at the first failed test. The arithmetic is that of the
 numpy code, in scalar form and without fast-math (sums in the same order), so both
 give the same paths; ``tests/test_coverage.py`` compares them. When numba is not
-installed, or ``RAYPATH_NO_JIT`` is set, :data:`ENABLED` is False and the numpy code
-runs.
+installed, or ``RAYPATH_NO_JIT`` is set, :data:`raypath.visibility.compiled.ENABLED` is
+False and the numpy code runs.
 """
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-try:   # optional accelerator
-    import numba as _numba
-except ImportError:   # pragma: no cover - where numba is absent
-    _numba = None
+from raypath.simulator.interactions import InteractionType
+from raypath.visibility.compiled import jit
 
-ENABLED = _numba is not None and os.environ.get("RAYPATH_NO_JIT", "") in ("", "0")
-"""Whether :func:`backtrack` runs compiled (numba installed and ``RAYPATH_NO_JIT`` unset)."""
-
-REFLECTION = 1
+REFLECTION = int(InteractionType.REFLECTION)   # a plain int: numba compiles it as a constant
 
 
 def _backtrack(cidx, ridx, rx, tx, faces, types, images, normal, offset, tri_a, tri_e1, tri_e2,
@@ -124,14 +117,14 @@ def _backtrack(cidx, ridx, rx, tx, faces, types, images, normal, offset, tri_a, 
         ok[q] = good
 
 
-_compiled = (_numba.njit(cache=True, nogil=True)(_backtrack) if _numba is not None else None)
+_compiled = jit(_backtrack)
 
 
 def backtrack(geometry, tx, rx, faces, types, images, cidx, ridx, tol: float, eps: float = 1e-9):
     """``ok`` (P,) bool and interaction points (P, j, 3) [m] of the pairs (compiled).
 
     ``geometry`` is a :class:`raypath.simulator.paths.candidates.FaceGeometry`; the other arguments
-    are those of :func:`raypath.simulator.paths.solver.solve_pairs`.
+    are those of :func:`raypath.simulator.paths.image_method.solve_pairs`.
     """
     d00, d01, d11, den = geometry._gram
     n = len(cidx)

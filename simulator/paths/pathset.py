@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from raypath.simulator.paths.candidates import INTERACTION_CODES
+from raypath.simulator.interactions import INTERACTION_LETTERS
 
 DIMS: dict[str, tuple[str, ...]] = {
     "rx": ("path",),
@@ -132,7 +132,7 @@ class PathSet:
 
     def interaction_letters(self, i: int) -> list[str]:
         """Interaction codes of path ``i``, e.g. ``["R", "T"]``; ``[]`` for line of sight."""
-        return [INTERACTION_CODES[int(t)] for t in self.types[i, :self.num_interactions[i]]]
+        return [INTERACTION_LETTERS[int(t)] for t in self.types[i, :self.num_interactions[i]]]
 
     def masked(self, name: str) -> np.ma.MaskedArray:
         """A per-interaction array (``types``, ``primitives``, ``vertices``) as ``numpy.ma``."""

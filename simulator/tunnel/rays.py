@@ -4,7 +4,7 @@ free tracing through the cells and tracing of a fixed reflection sequence.
 Conventions and references: see :mod:`raypath.simulator.tunnel.solver`. Arrays are over rays
 ``(n, ...)``; ray differentials ``dX``, ``dD`` are ``(n, 3, 2)`` derivatives of position
 [m/rad] and direction [1/rad] with respect to the two launch parameters along
-:func:`_basis` of the launch direction.
+:func:`transverse_basis` of the launch direction.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from raypath.simulator.errors import RaypathError
-from raypath.visibility.tunnel_geometry import Surface, Tunnel, _plane_exit
+from raypath.visibility.tunnel_geometry import Surface, Tunnel, plane_exit
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -46,7 +46,7 @@ def _radical_inverse_base2(i: npt.NDArray[np.int64]) -> FloatArray:
     return (x >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
 
 
-def _basis(d: FloatArray) -> tuple[FloatArray, FloatArray]:
+def transverse_basis(d: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Orthonormal e1, e2 (n, 3) with e1 x e2 = d for unit d (n, 3)."""
     helper = np.zeros_like(d)
     use_x = np.abs(d[:, 2]) > 0.9
@@ -76,7 +76,7 @@ def hammersley_directions(n: int, axis: npt.ArrayLike = (1.0, 0.0, 0.0),
     phi = 2.0 * np.pi * v
     a = np.asarray(axis, dtype=np.float64)
     a = a / np.linalg.norm(a)
-    e1, e2 = _basis(a[None, :])
+    e1, e2 = transverse_basis(a[None, :])
     d = (cos_t[:, None] * a[None, :] + (sin_t * np.cos(phi))[:, None] * e1
          + (sin_t * np.sin(phi))[:, None] * e2)
     return d, 2.0 * np.pi * (1.0 - cmin)
@@ -142,7 +142,7 @@ def _reflect_flat(o, d, dX, dD, t, nrm):
     return x, r, xh, dr, nrm, np.abs(dn)
 
 
-def _sigma_max(a: FloatArray, d: FloatArray) -> FloatArray:
+def sigma_max(a: FloatArray, d: FloatArray) -> FloatArray:
     """Largest singular value of the transverse part of a (n, 3, 2) [m/rad]."""
     ap = a - d[:, :, None] * np.einsum("ij,ijk->ik", d, a)[:, None, :]
     g00 = np.einsum("ij,ij->i", ap[:, :, 0], ap[:, :, 0])
@@ -159,7 +159,7 @@ def _tube_det(dX: FloatArray, dD: FloatArray, d: FloatArray, s: FloatArray) -> F
     return np.einsum("ij,ij->i", np.cross(a[:, :, 0], a[:, :, 1]), d)
 
 
-def _caustics_on_segment(dX, dD, d, length) -> npt.NDArray[np.int64]:
+def caustics_on_segment(dX, dD, d, length) -> npt.NDArray[np.int64]:
     """Number of zeros of det(dX + s dD) for s in (0, length): caustics crossed."""
     x0, x1 = dX[:, :, 0], dX[:, :, 1]
     v0, v1 = dD[:, :, 0], dD[:, :, 1]
@@ -183,7 +183,7 @@ def _caustics_on_segment(dX, dD, d, length) -> npt.NDArray[np.int64]:
 
 
 @dataclass
-class _Segments:
+class Segments:
     """Ray segments of one tracing step (subset ``ray`` of the launched rays)."""
 
     ray: np.ndarray
@@ -198,8 +198,8 @@ class _Segments:
     h2: np.ndarray
 
 
-def _trace_free(tunnel: Tunnel, origin: FloatArray, dirs: FloatArray, max_order: np.ndarray,
-                on_segment: Callable[[_Segments], None], *, power_floor: float | None = None,
+def trace_free(tunnel: Tunnel, origin: FloatArray, dirs: FloatArray, max_order: np.ndarray,
+                on_segment: Callable[[Segments], None], *, power_floor: float | None = None,
                 power_fn: Callable | None = None, history: np.ndarray | None = None
                 ) -> dict[str, int]:
     """Trace rays through the cells with specular reflections (no forced sequence).
@@ -212,7 +212,7 @@ def _trace_free(tunnel: Tunnel, origin: FloatArray, dirs: FloatArray, max_order:
     n = dirs.shape[0]
     o = np.repeat(origin[None, :], n, axis=0)
     d = dirs.copy()
-    e1, e2 = _basis(d)
+    e1, e2 = transverse_basis(d)
     dX = np.zeros((n, 3, 2))
     dD = np.stack([e1, e2], axis=2)
     loc = tunnel.locate(origin[None, :])
@@ -265,7 +265,7 @@ def _trace_free(tunnel: Tunnel, origin: FloatArray, dirs: FloatArray, max_order:
                 tb = np.where(better, ts, tb)
                 wb = np.where(better, si, wb)
             for k, cap in enumerate(tunnel.caps[c]):
-                tc = _plane_exit(cap.point, cap.normal, o[sub], d[sub])
+                tc = plane_exit(cap.point, cap.normal, o[sub], d[sub])
                 better = tc < tb
                 tb = np.where(better, tc, tb)
                 wb = np.where(better, -2 - k, wb)
@@ -276,7 +276,7 @@ def _trace_free(tunnel: Tunnel, origin: FloatArray, dirs: FloatArray, max_order:
             stats["lost"] += int(lost.sum())
             alive[idx[lost]] = False
             idx, t_best, what = idx[~lost], t_best[~lost], what[~lost]
-        on_segment(_Segments(idx, o[idx], d[idx], t_best, length[idx], dX[idx], dD[idx],
+        on_segment(Segments(idx, o[idx], d[idx], t_best, length[idx], dX[idx], dD[idx],
                              order[idx], h1[idx], h2[idx]))
         # caps: move into the neighbour cell or leave the tunnel
         capm = what <= -2
@@ -320,14 +320,14 @@ def _trace_free(tunnel: Tunnel, origin: FloatArray, dirs: FloatArray, max_order:
     return stats
 
 
-def _trace_sequence(tunnel: Tunnel, tx: FloatArray, d0: FloatArray, seqs: np.ndarray,
+def trace_sequence(tunnel: Tunnel, tx: FloatArray, d0: FloatArray, seqs: np.ndarray,
                     orders: np.ndarray, rx: FloatArray, details: bool = False) -> dict:
     """Trace rays through a fixed sequence of surfaces (analytic extensions) with
     differentials, and evaluate the miss at the receiver.
 
     Returns ``ok`` (the sequence could be followed), ``err`` (m, 3) miss vector
     (perpendicular to the last direction), ``J`` (m, 3, 2) its Jacobian with respect
-    to the launch parameters along ``_basis(d0)``, ``s`` distance along the last
+    to the launch parameters along ``transverse_basis(d0)``, ``s`` distance along the last
     segment to the closest approach, ``length`` unfolded length; with
     ``details=True`` also reflection points, incident directions, normals, cosines,
     the tube determinant at the receiver and the caustic count. ``dD`` (m, 3, 2) is the
@@ -338,7 +338,7 @@ def _trace_sequence(tunnel: Tunnel, tx: FloatArray, d0: FloatArray, seqs: np.nda
     kmax = seqs.shape[1] if seqs.ndim == 2 else 0
     o = np.repeat(tx[None, :], m, axis=0)
     d = d0 / np.linalg.norm(d0, axis=1, keepdims=True)
-    e1, e2 = _basis(d)
+    e1, e2 = transverse_basis(d)
     dX = np.zeros((m, 3, 2))
     dD = np.stack([e1, e2], axis=2)
     ok = np.ones(m, dtype=bool)
@@ -373,7 +373,7 @@ def _trace_sequence(tunnel: Tunnel, tx: FloatArray, d0: FloatArray, seqs: np.nda
             ok[ri[~good]] = False
             ri, t, nn = ri[good], t[good], nn[good]
             if details and ri.size:
-                caust[ri] += _caustics_on_segment(dX[ri], dD[ri], d[ri], t)
+                caust[ri] += caustics_on_segment(dX[ri], dD[ri], d[ri], t)
                 kin[ri, j] = d[ri]
             x, r, xh, dr, nn, ci = _reflect_flat(o[ri], d[ri], dX[ri], dD[ri], t, nn)
             length[ri] += t
@@ -391,7 +391,7 @@ def _trace_sequence(tunnel: Tunnel, tx: FloatArray, d0: FloatArray, seqs: np.nda
             if ri.size == 0:
                 continue
             if details:
-                caust[ri] += _caustics_on_segment(dX[ri], dD[ri], d[ri], t)
+                caust[ri] += caustics_on_segment(dX[ri], dD[ri], d[ri], t)
                 kin[ri, j] = d[ri]
             x, r, xh, dr, nn, ci = _reflect(tunnel, surf, o[ri], d[ri], dX[ri], dD[ri], t)
             length[ri] += t
@@ -405,7 +405,7 @@ def _trace_sequence(tunnel: Tunnel, tx: FloatArray, d0: FloatArray, seqs: np.nda
     ok &= s > 0.0
     out.update(ok=ok, err=err, J=J, s=s, length=length + s, d_last=d, dD=dD, dX_last=dX)
     if details:
-        caust += _caustics_on_segment(dX, dD, d, np.maximum(s, 0.0))
+        caust += caustics_on_segment(dX, dD, d, np.maximum(s, 0.0))
         out.update(points=pts, k_in=kin, normals=nrm, cos_inc=cosi,
                    det=_tube_det(dX, dD, d, s), caustics=caust)
     return out

@@ -14,7 +14,7 @@ import numpy.typing as npt
 
 from raypath.physics.materials import SPEED_OF_LIGHT, LayerStack
 from raypath.physics.multilayer import fresnel_coefficients, stack_coefficients
-from raypath.simulator.tunnel.rays import TunnelInputError, _basis
+from raypath.simulator.tunnel.rays import TunnelInputError, transverse_basis
 from raypath.visibility.tunnel_geometry import Tunnel
 
 FloatArray = npt.NDArray[np.float64]
@@ -34,7 +34,8 @@ def _pol_vector(k: FloatArray, pol: Polarization) -> FloatArray:
     return np.stack([-sphi, cphi, np.zeros_like(rho)], axis=1)
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
+def readonly(a: np.ndarray) -> np.ndarray:
+    """A contiguous, write-protected copy (or view) of ``a``: result arrays never change."""
     a = np.ascontiguousarray(a)
     a.setflags(write=False)
     return a
@@ -79,7 +80,7 @@ def reflection_jones(tunnel: Tunnel, frequency_hz: float, d_launch: FloatArray,
         sn = np.linalg.norm(s, axis=1)
         normal_inc = sn < 1e-12
         if np.any(normal_inc):
-            s[normal_inc] = _basis(kin[normal_inc])[0]
+            s[normal_inc] = transverse_basis(kin[normal_inc])[0]
             sn[normal_inc] = 1.0
         s /= sn[:, None]
         kr = kin - 2.0 * np.einsum("ij,ij->i", kin, nrm)[:, None] * nrm
@@ -186,14 +187,14 @@ class TunnelPaths:
         """The paths as a :class:`raypath.simulator.paths.pathset.PathSet` (the deterministic solver's
         result type, so its JSON/npz/CSV writers apply). Primitives are canonical
         tunnel surface indices; their names are in ``metadata["surfaces"]``."""
-        from raypath.simulator.paths.candidates import REFLECTION
+        from raypath.simulator.interactions import InteractionType
         from raypath.simulator.paths.pathset import PathSet
 
         jones = self.jones(frequency_hz)
         a = self.coefficients(frequency_hz, polarization)
         k = self.surfaces.shape[1] if self.surfaces.ndim == 2 else 0
         mask = np.arange(k)[None, :] < self.order[:, None]
-        types = np.where(mask, REFLECTION, 0).astype(np.uint8)
+        types = np.where(mask, InteractionType.REFLECTION, 0).astype(np.uint8)
         prims = np.where(mask, self.surfaces, 0)
         verts = np.where(mask[:, :, None], self.points, 0.0)
         dep = self.d_launch

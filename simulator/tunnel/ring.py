@@ -86,8 +86,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from raypath.simulator.tunnel.rays import (_basis, _caustics_on_segment, _trace_free,
-                                           _trace_sequence)
+from raypath.simulator.tunnel.rays import (transverse_basis, caustics_on_segment, trace_free,
+                                           trace_sequence)
 from raypath.visibility.tunnel_geometry import Tunnel
 
 FloatArray = npt.NDArray[np.float64]
@@ -138,7 +138,7 @@ def trace_rings(tunnel: Tunnel, tx: FloatArray, axis: FloatArray, rx: FloatArray
     """
     f = orders.size
     n = int(n_azimuth)
-    b1, b2 = _basis(axis[None, :])
+    b1, b2 = transverse_basis(axis[None, :])
     b1, b2 = b1[0], b2[0]
     phi = np.tile(2.0 * np.pi * (np.arange(n) + 0.5) / n, f)
     fam = np.repeat(np.arange(f), n)
@@ -147,7 +147,7 @@ def trace_rings(tunnel: Tunnel, tx: FloatArray, axis: FloatArray, rx: FloatArray
     radial = np.cos(phi)[:, None] * b1 + np.sin(phi)[:, None] * b2
 
     def theta_parts(th, rad, d0, tr):
-        e1, e2 = _basis(d0)
+        e1, e2 = transverse_basis(d0)
         t_th = np.cos(th)[:, None] * rad - np.sin(th)[:, None] * axis
         c1 = np.einsum("ij,ij->i", e1, t_th)
         c2 = np.einsum("ij,ij->i", e2, t_th)
@@ -165,7 +165,7 @@ def trace_rings(tunnel: Tunnel, tx: FloatArray, axis: FloatArray, rx: FloatArray
             break
         th = theta[active]
         d0 = np.sin(th)[:, None] * radial[active] + np.cos(th)[:, None] * axis
-        tr = _trace_sequence(tunnel, tx, d0, seq[active], order[active], rxq[active])
+        tr = trace_sequence(tunnel, tx, d0, seq[active], order[active], rxq[active])
         g, gp = theta_parts(th, radial[active], d0, tr)
         step = np.where(tr["ok"] & (gp != 0.0), -g / np.where(gp != 0.0, gp, 1.0), np.nan)
         step = np.clip(step, -0.02, 0.02)
@@ -177,7 +177,7 @@ def trace_rings(tunnel: Tunnel, tx: FloatArray, axis: FloatArray, rx: FloatArray
         active = active[~bad & ~done]
     ok &= conv
     d0 = np.sin(theta)[:, None] * radial + np.cos(theta)[:, None] * axis
-    tr = _trace_sequence(tunnel, tx, d0, seq, order, rxq, details=True)
+    tr = trace_sequence(tunnel, tx, d0, seq, order, rxq, details=True)
     ok &= tr["ok"]
     _, psi_tt = theta_parts(theta, radial, d0, tr)
     d = tr["d_last"]
@@ -188,7 +188,7 @@ def trace_rings(tunnel: Tunnel, tx: FloatArray, axis: FloatArray, rx: FloatArray
     # last segment up to the closest approach)
     h_ca = _hessian(dD, tr["J"], d)
     h_lv = _hessian(dD, tr["dX_last"], d)
-    n_last = _caustics_on_segment(tr["dX_last"], dD, d, np.maximum(tr["s"], 0.0))
+    n_last = caustics_on_segment(tr["dX_last"], dD, d, np.maximum(tr["s"], 0.0))
     mu_ca = tr["caustics"] + _sym_signature(h_ca) // 2
     mu_lv = tr["caustics"] - n_last + _sym_signature(h_lv) // 2
     use_lv = (_conditioning(h_lv) > _conditioning(h_ca)) & (order > 0)
@@ -223,7 +223,7 @@ def _reaches_before_next_wall(tunnel, tx, d0, order, seq, rx) -> np.ndarray:
         good[r] = (s >= 0.0) & (s <= sg.length[sel])
 
     if m:
-        _trace_free(tunnel, tx, d0, order.astype(np.int64), on_segment, history=history)
+        trace_free(tunnel, tx, d0, order.astype(np.int64), on_segment, history=history)
     want = np.where(np.arange(kmax)[None, :] < order[:, None], seq[:, :kmax], -1)
     return good & np.all(history == want, axis=1)
 

@@ -107,9 +107,9 @@ import numpy.typing as npt
 
 from raypath.physics.materials import LayerStack
 from raypath.physics.multilayer import fresnel_coefficients, stack_coefficients
-from raypath.simulator.tunnel.results import Polarization, TunnelPaths, _readonly
-from raypath.simulator.tunnel.rays import (TunnelInputError, _basis, _Segments, _sigma_max,
-                                           _trace_free, _trace_sequence, hammersley_directions)
+from raypath.simulator.tunnel.results import Polarization, TunnelPaths, readonly
+from raypath.simulator.tunnel.rays import (TunnelInputError, transverse_basis, Segments, sigma_max,
+                                           trace_free, trace_sequence, hammersley_directions)
 from raypath.visibility.tunnel_geometry import Tunnel
 
 __all__ = ["TunnelSolver", "TunnelPaths", "TunnelInputError", "hammersley_directions",
@@ -225,8 +225,8 @@ class TunnelSolver:
         stats["t_refine_s"] = time.perf_counter() - t1
         stats["t_total_s"] = time.perf_counter() - t_start
         report("done", 1.0)
-        return TunnelPaths(tunnel=tunnel, tx=_readonly(tx), receivers=_readonly(rxs),
-                           stats=stats, **{k: _readonly(v) for k, v in paths.items()})
+        return TunnelPaths(tunnel=tunnel, tx=readonly(tx), receivers=readonly(rxs),
+                           stats=stats, **{k: readonly(v) for k, v in paths.items()})
 
     # -- stage 1 --------------------------------------------------------------------
     def _launch(self, tunnel, tx, rxs, dirs, alpha, f_thr, stats) -> dict:
@@ -247,7 +247,7 @@ class TunnelSolver:
         found: list[tuple[np.ndarray, ...]] = []
         bin_size = self.direction_bin * alpha
 
-        def on_segment(sg: _Segments) -> None:
+        def on_segment(sg: Segments) -> None:
             if sg.ray.size == 0:
                 return
             # the segment and its straight continuation by one more segment length: a
@@ -256,7 +256,7 @@ class TunnelSolver:
             # still passes near the receiver, and refinement then finds that path.
             reach = (1.0 + self.continuation) * sg.length
             end_dx = sg.dX + reach[:, None, None] * sg.dD
-            sig = np.maximum(_sigma_max(sg.dX, sg.d), _sigma_max(end_dx, sg.d))
+            sig = np.maximum(sigma_max(sg.dX, sg.d), sigma_max(end_dx, sg.d))
             r_seg = factor * np.maximum(sg.l0 + reach, sig)
             uo = (sg.o - centre) @ axis
             u1 = uo + reach * (sg.d @ axis)
@@ -294,7 +294,7 @@ class TunnelSolver:
                      else fresnel_coefficients(mat.eta(f_thr), th))
                 return 0.5 * (np.abs(c.r_te) ** 2 + np.abs(c.r_tm) ** 2)
 
-        tr = _trace_free(tunnel, tx, dirs, np.full(n, kmax), on_segment, power_floor=floor,
+        tr = trace_free(tunnel, tx, dirs, np.full(n, kmax), on_segment, power_floor=floor,
                          power_fn=power_fn, history=history)
         stats.update({f"launch_{k}": v for k, v in tr.items()})
         if not found:
@@ -324,7 +324,7 @@ class TunnelSolver:
         rx = rxs[c["rx"]]
         seq, order = c["seq"], c["order"]
         lam = np.full(m, 1e-3)
-        tr = _trace_sequence(tunnel, tx, d, seq, order, rx)
+        tr = trace_sequence(tunnel, tx, d, seq, order, rx)
         err = np.where(tr["ok"], np.linalg.norm(tr["err"], axis=1), np.inf)
         L = np.where(tr["ok"], tr["length"], 1.0)
         conv = err <= self.tolerance * np.maximum(L, 1.0)
@@ -336,13 +336,13 @@ class TunnelSolver:
         # on the axis) the near-solutions form a ring of launch directions at one polar
         # angle, a curved valley in tangent-plane coordinates where LM crawls (over 100
         # iterations within 1 mm of the caustic), and a straight one in these coordinates.
-        b1, b2 = _basis(axis[None, :])
+        b1, b2 = transverse_basis(axis[None, :])
         b1, b2 = b1[0], b2[0]
         it = 0
         while active.size and it < self.max_iterations:
             it += 1
             Ja, ea, da = J[active], e[active], d[active]
-            e1, e2 = _basis(da)
+            e1, e2 = transverse_basis(da)
             ct = np.clip(da @ axis, -1.0, 1.0)
             st = np.sqrt(np.maximum(1.0 - ct * ct, 0.0))
             phi = np.arctan2(da @ b2, da @ b1)
@@ -383,7 +383,7 @@ class TunnelSolver:
             trial = np.where(polar[:, None], on_sphere, flat)
             trial[~good_step] = da[~good_step]
             trial /= np.linalg.norm(trial, axis=1, keepdims=True)
-            tt = _trace_sequence(tunnel, tx, trial, seq[active], order[active], rx[active])
+            tt = trace_sequence(tunnel, tx, trial, seq[active], order[active], rx[active])
             et = np.where(tt["ok"], np.linalg.norm(tt["err"], axis=1), np.inf)
             better = (et < err[active]) & good_step
             acc = active[better]
@@ -428,7 +428,7 @@ class TunnelSolver:
         h2_all = np.zeros(m, dtype=np.uint64)
         h1_all[idx], h2_all[idx] = vh1, vh2
         idx = idx[valid]
-        fin = _trace_sequence(tunnel, tx, d[idx], seq[idx], order[idx], rx[idx], details=True)
+        fin = trace_sequence(tunnel, tx, d[idx], seq[idx], order[idx], rx[idx], details=True)
         rx_i = c["rx"][idx]
         length = fin["length"]
         # 4. merge duplicates
@@ -481,7 +481,7 @@ class TunnelSolver:
         history = np.full((n, kmax), -1, dtype=np.int64)
         tol = 1e3 * self.tolerance * np.maximum(L, 1.0) + 1e-9 * tunnel.size
 
-        def on_segment(sg: _Segments) -> None:
+        def on_segment(sg: Segments) -> None:
             m = sg.order == order[sg.ray]
             if not np.any(m):
                 return
@@ -495,7 +495,7 @@ class TunnelSolver:
             h1[ri], h2[ri] = sg.h1[m][inside], sg.h2[m][inside]
 
         if n:
-            _trace_free(tunnel, tx, d, order.astype(np.int64), on_segment, history=history)
+            trace_free(tunnel, tx, d, order.astype(np.int64), on_segment, history=history)
         return ok, history, h1, h2
 
 
