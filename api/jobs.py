@@ -111,7 +111,8 @@ def check_inside(name: str, point, bounds_m: list[list[float]], ApiError) -> Non
 
 
 def run_coverage(request: dict[str, Any], out_dir: Path, progress) -> dict[str, float]:
-    from raypath.simulator.coverage.solver import CoverageSolver, plane_grid
+    from raypath.simulator.coverage.solver import CoverageSolver
+    from raypath.simulator.coverage.grid import plane_grid
     from raypath.simulator.errors import RaypathError
     from raypath.simulator.io.scenes import load_scene
     from raypath.simulator.io.coverage_io import coverage_npz_bytes, coverage_png_bytes, summary

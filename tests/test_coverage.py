@@ -5,8 +5,8 @@ import pytest
 
 from raypath.physics.materials import SPEED_OF_LIGHT, get_material
 from raypath.physics.multilayer import sionna_slab_coefficients
-from raypath.simulator.coverage.solver import (CoverageSolver, inside_closed_bodies, plane_grid,
-                                               point_grid)
+from raypath.simulator.coverage.solver import CoverageSolver
+from raypath.simulator.coverage.grid import inside_closed_bodies, plane_grid, point_grid
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import box_mesh, quad_mesh
 from tests.helpers import street_scene
@@ -154,7 +154,7 @@ def test_adaptive_cell_average_matches_dense_sub_sampling():
 
 
 def test_path_tree_is_reused_and_workers_give_the_same_map():
-    from raypath.simulator.coverage import solver as coverage
+    from raypath.simulator.coverage import tree as coverage
 
     scene = street_scene()
     grid = plane_grid([-30.5, -30.5, 29.5, 29.5], 1.5, 2.0)
@@ -202,12 +202,12 @@ def test_compiled_back_tracking_equals_numpy(monkeypatch):
     tx = [[-20.0, -1.0, 6.0]]
     # (two transmissions: a path through a closed block enters and leaves it)
     solver = CoverageSolver(max_num_reflections=2, max_num_transmissions=2, max_depth=3)
-    compiled = solver(scene, tx, F, grid)
+    fast = solver(scene, tx, F, grid)
     monkeypatch.setattr(compiled, "ENABLED", False)
     reference = solver(scene, tx, F, grid)
-    np.testing.assert_array_equal(compiled.path_gain_db, reference.path_gain_db)
-    np.testing.assert_array_equal(compiled.num_paths, reference.num_paths)
-    assert any("T" in t for t in compiled.path_types)   # transmissions were exercised
+    np.testing.assert_array_equal(fast.path_gain_db, reference.path_gain_db)
+    np.testing.assert_array_equal(fast.num_paths, reference.num_paths)
+    assert any("T" in t for t in fast.path_types)   # transmissions were exercised
 
 
 def test_face_only_root_visibility_equals_the_faces_of_the_full_one():

@@ -7,8 +7,9 @@ import pytest
 from raypath.visibility import compiled
 from raypath.physics.materials import SPEED_OF_LIGHT, get_material
 from raypath.simulator.coverage import area as coverage_area
-from raypath.simulator.coverage.solver import (CoverageSolver, path_tree, plane_grid,
-                                               resolve_pruning)
+from raypath.simulator.coverage.solver import CoverageSolver
+from raypath.simulator.coverage.tree import path_tree, resolve_pruning
+from raypath.simulator.coverage.grid import plane_grid
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import box_mesh, quad_mesh
 from tests.helpers import street_scene
@@ -161,7 +162,7 @@ def test_compiled_kernels_equal_python(monkeypatch):
 
 
 def test_area_mode_errors():
-    from raypath.simulator.coverage.solver import point_grid
+    from raypath.simulator.coverage.grid import point_grid
     from raypath.simulator.errors import RaypathError
 
     with pytest.raises(RaypathError, match="coherent"):

@@ -6,7 +6,8 @@ import pytest
 from scipy.special import fresnel
 
 from raypath.physics.materials import SPEED_OF_LIGHT, get_material
-from raypath.simulator.coverage.solver import CoverageSolver, plane_grid
+from raypath.simulator.coverage.solver import CoverageSolver
+from raypath.simulator.coverage.grid import plane_grid
 from raypath.simulator.paths.solver import PathSolver
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import quad_mesh

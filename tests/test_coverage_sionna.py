@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from raypath.simulator.coverage.solver import CoverageSolver, plane_grid
+from raypath.simulator.coverage.solver import CoverageSolver
+from raypath.simulator.coverage.grid import plane_grid
 from raypath.simulator.io.scenes import load_scene
 
 F = 3.5e9

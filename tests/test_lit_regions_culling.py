@@ -9,7 +9,8 @@ import shapely
 
 from raypath.visibility import compiled
 from raypath.simulator.coverage import lit_regions as lr
-from raypath.simulator.coverage.solver import CoverageSolver, path_tree
+from raypath.simulator.coverage.solver import CoverageSolver
+from raypath.simulator.coverage.tree import path_tree
 from raypath.simulator.coverage.area import scene_pieces
 from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.scene.model import MeshObject, build_scene

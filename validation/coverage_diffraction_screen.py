@@ -22,7 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from raypath.simulator.coverage import solver as coverage
 from raypath.simulator.paths import diffraction  # noqa: E402
-from raypath.simulator.coverage.solver import CoverageSolver, plane_grid  # noqa: E402
+from raypath.simulator.coverage.solver import CoverageSolver
+from raypath.simulator.coverage.grid import plane_grid  # noqa: E402
 from raypath.simulator.io.scenes import load_scene  # noqa: E402
 
 SETTINGS = {

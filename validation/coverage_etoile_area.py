@@ -59,7 +59,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
 
-from raypath.simulator.coverage.solver import CoverageSolver, clear_path_trees, plane_grid  # noqa: E402
+from raypath.simulator.coverage.solver import CoverageSolver
+from raypath.simulator.coverage.tree import clear_path_trees
+from raypath.simulator.coverage.grid import plane_grid  # noqa: E402
 from raypath.simulator.io.scenes import load_scene  # noqa: E402
 
 ETOILE = {"tx": [-160.0, 70.0, 20.0], "center": [-150.0, 50.0, 1.5], "size": [300.0, 300.0],

@@ -105,7 +105,7 @@ def sionna_ladder(samples: list[int], depth: int = DEPTH):
 
 
 def raypath_grid():
-    from raypath.simulator.coverage.solver import plane_grid
+    from raypath.simulator.coverage.grid import plane_grid
 
     cx, cy, cz = CENTER
     sx, sy = SIZE
@@ -114,7 +114,8 @@ def raypath_grid():
 
 def raypath_map(scene, grid, mode: str, k: int, keep_tree: bool, depth: int = DEPTH,
                 workers: int = 1):
-    from raypath.simulator.coverage.solver import CoverageSolver, clear_path_trees
+    from raypath.simulator.coverage.solver import CoverageSolver
+    from raypath.simulator.coverage.tree import clear_path_trees
 
     if not keep_tree:
         clear_path_trees()
@@ -242,7 +243,8 @@ def sionna_equal_error(rows: list[dict], ref: str) -> list[dict]:
 
 def scaling_child(mode: str, k: int, cells: int, depth: int) -> None:
     """One scaling run (in a fresh process): prints a JSON line."""
-    from raypath.simulator.coverage.solver import CoverageSolver, plane_grid
+    from raypath.simulator.coverage.solver import CoverageSolver
+    from raypath.simulator.coverage.grid import plane_grid
     from raypath.simulator.io.scenes import load_scene
 
     scene = load_scene(f"sionna:{SCENE}")

@@ -46,7 +46,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
 
-from raypath.simulator.coverage.solver import CoverageSolver, plane_grid  # noqa: E402
+from raypath.simulator.coverage.solver import CoverageSolver
+from raypath.simulator.coverage.grid import plane_grid  # noqa: E402
 from raypath.simulator.io.scenes import load_scene  # noqa: E402
 
 SETUPS = {
@@ -99,7 +100,7 @@ def rmse_db(a, b):
 def _raypath_map(scene, setup, grid, depth, mode, k, diffraction, lit_region, model,
                  mixed=False):
     """raypath's map (linear path gain) comparable with Sionna's, and its run time [s]."""
-    from raypath.simulator.coverage.solver import clear_path_trees
+    from raypath.simulator.coverage.tree import clear_path_trees
 
     common = dict(sub_samples=k, cell_average=mode, mask_buildings=False)
     diff = dict(diffraction_lit_region=lit_region, diffraction_model=model)

@@ -46,7 +46,8 @@ def coverage(
         out: Path = typer.Option(Path("coverage-out"), "--out", help="Output folder."),
 ) -> None:
     """Compute a coverage map of SCENE and write coverage.npz, coverage.png, summary.json."""
-    from raypath.simulator.coverage.solver import CoverageSolver, plane_grid
+    from raypath.simulator.coverage.solver import CoverageSolver
+    from raypath.simulator.coverage.grid import plane_grid
     from raypath.simulator.io.coverage_io import summary, write_coverage
 
     with user_errors():

@@ -35,7 +35,9 @@ import numpy as np
 import numpy.typing as npt
 
 from raypath.simulator.paths.candidates import plane_crossing
+from raypath.simulator.coverage.evaluation import field_at, keyed_geometry
 from raypath.simulator.coverage.lit_regions import LitCells, Pieces, lit_polygons, rasterise
+from raypath.simulator.tasks import SHARED, chunks, merge_stats, run_tasks
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -98,24 +100,23 @@ def area_contributions(scene, tree, tx: FloatArray, los: bool, grid, mask, frequ
 
 
 def _tasks(tree, tx, los, grid, field, stats, workers):
-    from raypath.simulator.coverage.solver import _SHARED, _merge_stats, _run_tasks
 
     units = [(-1, 0, 1)] if los else []
     for g, (faces, _, images) in enumerate(tree.groups):
         units += [(g, c0, min(len(faces), c0 + CANDIDATES_PER_TASK))
                   for c0 in range(0, len(faces), CANDIDATES_PER_TASK)]
     scene_pieces(tree.geometry)                 # built once, before any fork
-    _SHARED["lit_args"] = (tree, np.asarray(tx, np.float64), grid, field)
+    SHARED["lit_args"] = (tree, np.asarray(tx, np.float64), grid, field)
     try:
-        results = _run_tasks(_lit_task, units, workers)
+        results = run_tasks(_lit_task, units, workers)
     finally:
-        _SHARED.pop("lit_args", None)
+        SHARED.pop("lit_args", None)
     left: dict[int, list[IntArray]] = {}
     los_left = False
     parts = []
     for (g, c0, _), (out, degenerate, st) in zip(units, results):
         if stats is not None:
-            _merge_stats(stats, st)
+            merge_stats(stats, st)
         if g < 0:
             los_left = bool(len(degenerate))
         elif len(degenerate):
@@ -128,9 +129,8 @@ def _lit_task(unit: tuple[int, int, int]) -> tuple[tuple, IntArray, dict]:
     """Candidates ``c0:c1`` of group ``g`` (-1: the line of sight): their lit cells and
     keys, or, given the field arguments, their cells, keys, values and warnings; a group
     with diffractions is left whole to the point method (all reported degenerate)."""
-    from raypath.simulator.coverage.solver import _SHARED
 
-    tree, tx, grid, field = _SHARED["lit_args"]
+    tree, tx, grid, field = SHARED["lit_args"]
     g, c0, c1 = unit
     geometry = tree.geometry
     h = float(grid.cell_m)
@@ -178,18 +178,17 @@ def path_powers(scene, tree, tx: FloatArray, key: IntArray, points: FloatArray,
     for pairs known to be valid (interaction points by back-tracking from the images,
     without validation or occlusion tests), in chunks of :data:`POINTS_PER_CHUNK`, on
     ``workers`` forked processes when there are several chunks."""
-    from raypath.simulator.coverage.solver import _SHARED, _chunks, _merge_stats, _run_tasks
 
-    bounds = _chunks(len(key), POINTS_PER_CHUNK)
+    bounds = chunks(len(key), POINTS_PER_CHUNK)
     if workers > 1 and len(bounds) > 1:
-        _SHARED.update(area_args=(scene, tree, tx, key, points, frequency_hz, surface_model))
+        SHARED.update(area_args=(scene, tree, tx, key, points, frequency_hz, surface_model))
         try:
-            results = _run_tasks(_powers_task, bounds, workers)
+            results = run_tasks(_powers_task, bounds, workers)
         finally:
-            _SHARED.pop("area_args", None)
+            SHARED.pop("area_args", None)
         for _, warn, st in results:
             warnings.update(warn)
-            _merge_stats(stats, st)
+            merge_stats(stats, st)
         return np.concatenate([r[0] for r in results]) if results else np.zeros(0)
     out = np.zeros(len(key))
     for c0, c1 in bounds:
@@ -199,9 +198,8 @@ def path_powers(scene, tree, tx: FloatArray, key: IntArray, points: FloatArray,
 
 
 def _powers_task(bounds: tuple[int, int]) -> tuple:
-    from raypath.simulator.coverage.solver import _SHARED
 
-    scene, tree, tx, key, points, f, model = _SHARED["area_args"]
+    scene, tree, tx, key, points, f, model = SHARED["area_args"]
     stats: dict = {}
     warnings: set = set()
     p = _chunk_powers(scene, tree, tx, key[bounds[0]:bounds[1]], points[bounds[0]:bounds[1]],
@@ -211,7 +209,6 @@ def _powers_task(bounds: tuple[int, int]) -> tuple:
 
 def _chunk_powers(scene, tree, tx, k, pts, frequency_hz, surface_model, stats, warnings):
     """:func:`path_powers` of one chunk."""
-    from raypath.simulator.coverage.solver import _field, _geometry
 
     out = np.zeros(len(k))
     offsets = tree.offsets
@@ -245,8 +242,8 @@ def _chunk_powers(scene, tree, tx, k, pts, frequency_hz, surface_model, stats, w
         out[sel[~ok]] = np.nan
         good_parts.append((sel[ok], f[ok], t[ok], v[ok], kk[ok]))
     if sum(len(g[0]) for g in good_parts):
-        geom, _ = _geometry(tx, pts, good_parts, stats)
-        a, warn = _field(scene, geom, tx, frequency_hz, surface_model)
+        geom, _ = keyed_geometry(tx, pts, good_parts, stats)
+        a, warn = field_at(scene, geom, tx, frequency_hz, surface_model)
         warnings.update(warn)
         out[np.concatenate([g[0] for g in good_parts])] = np.abs(a) ** 2
     stats["area_degenerate_points"] = (stats.get("area_degenerate_points", 0)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from raypath.simulator.coverage.solver import CoverageMap
+from raypath.simulator.coverage.result import CoverageMap
 from raypath.simulator.io.files import json_compatible, write_atomic
 
 
