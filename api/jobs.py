@@ -256,9 +256,9 @@ def run_optical_ir(request: dict[str, Any], out_dir: Path, progress) -> dict[str
     from raypath.simulator.io.scenes import load_scene
     from raypath.simulator.io.files import write_atomic
     from raypath.simulator.io.optical_io import h_npz_bytes, plot_png_bytes, summary
-    from raypath.simulator.optical.solver import (OpticalError, impulse_response, make_grid,
-                                                  parse_receiver, parse_source, prepare,
-                                                  scene_devices)
+    from raypath.simulator.optical.setup import (OpticalError, make_grid, parse_receiver,
+                                                 parse_source, prepare, scene_devices)
+    from raypath.simulator.optical.montecarlo import impulse_response
 
     t0 = time.perf_counter()
     try:

@@ -68,8 +68,10 @@ class WorkerPool:
         self.workers = max(1, int(workers))
         self._ctx = multiprocessing.get_context("forkserver")
         # imported once in the fork server, so each job process starts warm
-        self._ctx.set_forkserver_preload(["raypath.api.jobs", "raypath.simulator.io.scenes", "raypath.simulator.coverage.solver", "raypath.simulator.optical.solver",
-                                          "raypath.simulator.io.coverage_io", "raypath.api.plotting"])
+        self._ctx.set_forkserver_preload([
+            "raypath.api.jobs", "raypath.simulator.io.scenes", "raypath.simulator.coverage.solver",
+            "raypath.simulator.optical.montecarlo", "raypath.simulator.io.coverage_io",
+            "raypath.api.plotting"])
         self._procs: dict[str, multiprocessing.process.BaseProcess] = {}
         self._lock = threading.Lock()
         self._wake = threading.Event()

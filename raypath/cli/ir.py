@@ -26,7 +26,7 @@ from raypath.cli.common import load_scene_cli, out_console, progress_bar, user_e
 def _mapping(text: str, what: str) -> dict[str, Any]:
     import yaml
 
-    from raypath.simulator.optical.solver import OpticalError
+    from raypath.simulator.optical.setup import OpticalError
 
     try:
         value = yaml.safe_load(text)
@@ -72,9 +72,10 @@ def ir(scene: str = typer.Argument(..., help="Scene file, shipped scene name, or
     import importlib.util
 
     from raypath.simulator.io.optical_io import read_pulse, summary, write_ir
-    from raypath.simulator.optical.solver import (OpticalError, convolve_pulse, impulse_response,
-                                                  make_grid, parse_receiver, parse_source,
-                                                  prepare, scene_devices)
+    from raypath.simulator.optical.setup import (OpticalError, make_grid, parse_receiver,
+                                                 parse_source, prepare, scene_devices)
+    from raypath.simulator.optical.response import convolve_pulse
+    from raypath.simulator.optical.montecarlo import impulse_response
 
     with user_errors():
         if method not in ("emitter", "receiver"):

@@ -18,7 +18,7 @@ import numpy as np
 
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.io.files import json_compatible, write_atomic
-from raypath.simulator.optical.solver import ImpulseResponse
+from raypath.simulator.optical.response import ImpulseResponse
 
 
 class PulseFileError(RaypathError, ValueError):

@@ -1,0 +1,137 @@
+"""The result of an optical run: per-order impulse responses h(t) with their standard errors.
+
+``h`` is in 1/s per watt of source power (``sum(h) * dt`` is the DC gain). Also the
+convolution of an impulse response with a transmitted pulse (:func:`convolve_pulse`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from raypath.simulator.optical.setup import (OpticalError, TimeGrid)
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+
+@dataclass(frozen=True, eq=False)
+class ImpulseResponse:
+    """Per-bounce impulse responses of every (source, receiver) pair, with errors.
+
+    Attributes
+    ----------
+    method : {"emitter", "receiver", "quadrature"}
+    sources, receivers : tuple of str
+        Names; pair ``(i, j)`` is source i to receiver j.
+    grid : TimeGrid
+    h : (n_src, n_rx, K + 1, n_bins) float64
+        h(t) per order [1/s per W emitted]; order 0 is the exact LOS term.
+    h_stderr : (n_src, n_rx, K + 1, n_bins) float64
+        Monte-Carlo standard error of ``h`` per bin [1/s per W].
+    h_total_stderr : (n_src, n_rx, n_bins) float64
+        Standard error of the total ``h.sum(axis=2)`` per bin (orders correlated).
+    power_w, power_stderr_w : (n_src, n_rx, K + 1) float64
+        Received power per order and its standard error [W].
+    total_stderr_w : (n_src, n_rx) float64
+        Standard error of the total received power [W].
+    delay_moments : (n_src, n_rx, K + 1, 2) float64
+        Sum over contributions of ``power t`` [W s] and ``power t^2`` [W s^2], unbinned.
+    power_outside_grid_w : (n_src, n_rx, K + 1) float64
+        Power whose delay falls beyond the grid (in ``power_w``, not in ``h``).
+    paths : int
+        Paths traced per source (emitter) or per receiver (receiver method).
+    segments : int
+        Ray segments cast (continuation rays plus shadow rays).
+    shadow_segments : int
+        Of which occlusion (next-event) segments.
+    seconds : float
+        Wall time [s].
+    """
+
+    method: str
+    sources: tuple[str, ...]
+    receivers: tuple[str, ...]
+    source_power_w: FloatArray
+    grid: TimeGrid
+    h: FloatArray
+    h_stderr: FloatArray
+    h_total_stderr: FloatArray
+    power_w: FloatArray
+    power_stderr_w: FloatArray
+    total_stderr_w: FloatArray
+    delay_moments: FloatArray
+    power_outside_grid_w: FloatArray
+    paths: int
+    segments: int
+    seconds: float
+    shadow_segments: int = 0
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def bounces(self) -> int:
+        return self.h.shape[2] - 1
+
+    @property
+    def h_total(self) -> FloatArray:
+        """Total h(t) [1/s per W], shape (n_src, n_rx, n_bins)."""
+        return self.h.sum(axis=2)
+
+    @property
+    def dc_gain(self) -> FloatArray:
+        """H(0) = received / emitted power per pair, all orders, shape (n_src, n_rx)."""
+        return self.power_w.sum(axis=2) / self.source_power_w[:, None]
+
+    @property
+    def mean_delay_s(self) -> FloatArray:
+        """Power-weighted mean delay [s] over all orders, (n_src, n_rx); NaN-free (0 if no power)."""
+        p = self.power_w.sum(axis=2)
+        m1 = self.delay_moments[..., 0].sum(axis=2)
+        return np.divide(m1, p, out=np.zeros_like(p), where=p > 0)
+
+    @property
+    def rms_delay_spread_s(self) -> FloatArray:
+        """RMS delay spread [s] over all orders (Barry eq. 13 of the moments), (n_src, n_rx)."""
+        p = self.power_w.sum(axis=2)
+        m2 = self.delay_moments[..., 1].sum(axis=2)
+        mu = self.mean_delay_s
+        var = np.divide(m2, p, out=np.zeros_like(p), where=p > 0) - mu * mu
+        return np.sqrt(np.maximum(var, 0.0))
+
+    def pair(self, source: int | str = 0, receiver: int | str = 0) -> tuple[int, int]:
+        i = self.sources.index(source) if isinstance(source, str) else int(source)
+        j = self.receivers.index(receiver) if isinstance(receiver, str) else int(receiver)
+        return i, j
+
+
+# --------------------------------------------------------------------------- pulses
+def convolve_pulse(h: FloatArray, bin_width_s: float, pulse_w: FloatArray,
+                   pulse_dt_s: float | None = None) -> FloatArray:
+    """Received optical power [W] for a transmitted power waveform ``pulse_w`` [W].
+
+    ``y(t) = (h * x)(t)``, discretised on the grid of ``h`` (``y[n] = sum_k h[k]
+    x[n - k] dt``). A pulse sampled with another step ``pulse_dt_s`` is linearly
+    interpolated onto the grid first. Output length ``len(h) + len(x) - 1``.
+
+    Parameters
+    ----------
+    h : (n_bins,) float64
+        Impulse response [1/s] (per watt).
+    pulse_w : (m,) float64
+        Transmitted power samples [W], starting at t = 0.
+    """
+    x = np.asarray(pulse_w, dtype=np.float64)
+    if x.ndim != 1 or not len(x) or not np.all(np.isfinite(x)):
+        raise OpticalError("the pulse must be a non-empty 1-D array of finite samples")
+    if pulse_dt_s is not None and pulse_dt_s != bin_width_s:
+        if not (math.isfinite(pulse_dt_s) and pulse_dt_s > 0):
+            raise OpticalError(f"pulse sample step must be positive, got {pulse_dt_s}")
+        t_end = (len(x) - 1) * pulse_dt_s
+        grid_t = np.arange(int(math.floor(t_end / bin_width_s + 1e-9)) + 1) * bin_width_s
+        x = np.interp(grid_t, np.arange(len(x)) * pulse_dt_s, x)
+    from scipy.signal import fftconvolve
+
+    return fftconvolve(np.asarray(h, dtype=np.float64), x) * bin_width_s
