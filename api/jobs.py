@@ -135,7 +135,7 @@ def run_coverage(request: dict[str, Any], out_dir: Path, progress) -> dict[str, 
     except RaypathError as exc:
         raise JobInputError(str(exc)) from None
     t1 = time.perf_counter()
-    cmap = solver(scene, request["transmitters"], request["frequency_hz"], grid,
+    cmap = solver(scene, request["transmitters"], grid, request["frequency_hz"],
                   progress=lambda f: progress(0.95 * f))
     t2 = time.perf_counter()
     write_atomic(out_dir / "result.npz", coverage_npz_bytes(cmap))

@@ -12,9 +12,9 @@ import tempfile
 from pathlib import Path
 
 from raypath.simulator.errors import SceneError
-from raypath.simulator.io.scenes import load_scene, shipped_scenes
-from raypath.simulator.io.scene_file import SCENE_FILE_SUFFIXES, read_description
 from raypath.simulator.io.meshes import MESH_SUFFIXES
+from raypath.simulator.io.scene_file import SCENE_FILE_SUFFIXES, read_description
+from raypath.simulator.io.scenes import load_scene, shipped_scenes
 from raypath.simulator.scene.model import Scene
 
 UPLOAD_FORMATS = tuple(s.lstrip(".") for s in MESH_SUFFIXES + SCENE_FILE_SUFFIXES + (".xml",)

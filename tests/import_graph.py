@@ -1,8 +1,8 @@
 """The import graph of the ``raypath`` package, read from its source (AST, nothing imported).
 
 Used by tests/test_package_layout.py to check the layering rules of the design notes:
-no import cycles (imports inside functions count, and importing ``a.b.c`` imports
-the packages ``a.b`` and ``a``), no private name imported from another module, and
+no import cycles (imports inside functions count, those under ``if TYPE_CHECKING:``
+do not, and importing ``a.b.c`` imports the packages ``a.b`` and ``a``), no private name imported from another module, and
 arrows that point one way (``raypath.cli -> (api, simulator) -> (visibility, physics)``).
 """
 
@@ -62,12 +62,27 @@ def _resolve(module: Module, node: ast.ImportFrom) -> str:
     return ".".join(parts + ([node.module] if node.module else []))
 
 
+def _type_checking_only(tree: ast.AST) -> set[int]:
+    """ids of the nodes under ``if TYPE_CHECKING:`` (never executed: not an import edge)."""
+    skip: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and (
+                (isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING")
+                or (isinstance(node.test, ast.Attribute) and node.test.attr == "TYPE_CHECKING")):
+            for child in node.body:
+                skip.update(id(n) for n in ast.walk(child))
+    return skip
+
+
 def analyse(modules: dict[str, Module]) -> dict[str, Module]:
     """Fill in ``imports`` and ``private`` of every module."""
     for module in modules.values():
         tree = ast.parse(module.path.read_text(), str(module.path))
         aliases: dict[str, str] = {}
+        skip = _type_checking_only(tree)
         for node in ast.walk(tree):
+            if id(node) in skip:
+                continue
             if isinstance(node, ast.Import):
                 for a in node.names:
                     if a.name.split(".")[0] == "raypath":

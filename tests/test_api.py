@@ -10,7 +10,7 @@ import pytest
 import trimesh
 
 from raypath.simulator.scene.shapes import box_mesh
-from tests.api_server import Server
+from references.api_server import Server
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import tempfile
 
 import pytest
 
-from tests.api_server import Server
+from references.api_server import Server
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"

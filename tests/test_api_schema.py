@@ -10,7 +10,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.api_server import Server
+from references.api_server import Server
 
 
 def test_no_server_error_found_by_schemathesis(tmp_path):

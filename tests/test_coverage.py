@@ -5,8 +5,8 @@ import pytest
 
 from raypath.physics.materials import SPEED_OF_LIGHT, get_material
 from raypath.physics.multilayer import sionna_slab_coefficients
-from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.coverage.grid import inside_closed_bodies, plane_grid, point_grid
+from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import box_mesh, quad_mesh
 from tests.helpers import street_scene
@@ -25,7 +25,7 @@ def test_single_wall_map_equals_closed_form():
     scene = wall_scene()
     tx = np.array([5.0, 0.0, 1.5])
     grid = plane_grid([1.0, -20.0, 30.0, 20.0], 1.5, 1.0)   # the transmitter's height
-    cmap = CoverageSolver(max_num_reflections=1)(scene, [tx], F, grid)
+    cmap = CoverageSolver(max_num_reflections=1)(scene, [tx], grid, F)
     p = grid.points
     d = np.linalg.norm(p - tx, axis=1)
     image = tx * [-1, 1, 1]
@@ -47,7 +47,7 @@ def test_coherent_sum_matches_two_ray_formula():
     scene = wall_scene()
     tx = np.array([5.0, 0.0, 1.5])
     grid = point_grid([[12.0, 3.0, 1.5], [20.0, -7.0, 1.5]])
-    cmap = CoverageSolver(max_num_reflections=1, coherent=True)(scene, [tx], F, grid)
+    cmap = CoverageSolver(max_num_reflections=1, coherent=True)(scene, [tx], grid, F)
     p = grid.points
     d = np.linalg.norm(p - tx, axis=1)
     d_img = np.linalg.norm(p - tx * [-1, 1, 1], axis=1)
@@ -65,8 +65,8 @@ def test_tiles_give_the_same_map():
                                   MeshObject("g", g, gt, get_material("itu_concrete"))])
     grid = plane_grid([-31, -31, 31, 31], 1.5, 2.0)  # no cell centre on the block's walls
     tx = [[-20.0, -15.0, 6.0]]
-    whole = CoverageSolver(max_num_reflections=2, tile_size=100_000)(scene, tx, F, grid)
-    tiled = CoverageSolver(max_num_reflections=2, tile_size=97)(scene, tx, F, grid)
+    whole = CoverageSolver(max_num_reflections=2, tile_size=100_000)(scene, tx, grid, F)
+    tiled = CoverageSolver(max_num_reflections=2, tile_size=97)(scene, tx, grid, F)
     np.testing.assert_array_equal(whole.path_gain_db, tiled.path_gain_db)
     np.testing.assert_array_equal(whole.num_paths, tiled.num_paths)
     np.testing.assert_array_equal(whole.strongest, tiled.strongest)
@@ -93,7 +93,7 @@ def test_several_transmitters_best_server_and_sinr():
     txs = np.array([[0.0, 0.0, 10.0], [100.0, 0.0, 10.0]])
     pts = np.array([[20.0, 0.0, 10.0], [70.0, 0.0, 10.0], [50.0, 0.0, 10.0]])
     cmap = CoverageSolver(max_num_reflections=0, tx_power_dbm=30.0,
-                          noise_dbm=-90.0)(scene, txs, F, point_grid(pts))
+                          noise_dbm=-90.0)(scene, txs, point_grid(pts), F)
     d = np.linalg.norm(pts[None] - txs[:, None], axis=2)
     gain = (LAM / (4 * np.pi * d)) ** 2
     np.testing.assert_allclose(10 ** (cmap.path_gain_db / 10), gain, rtol=1e-12)
@@ -113,9 +113,9 @@ def test_cell_average_of_sub_samples():
     tx = np.array([5.0, 0.0, 1.5])
     grid = plane_grid([10.0, -2.0, 14.0, 2.0], 1.5, 2.0)
     k = 3
-    avg = CoverageSolver(max_num_reflections=1, sub_samples=k)(scene, [tx], F, grid)
+    avg = CoverageSolver(max_num_reflections=1, sub_samples=k)(scene, [tx], grid, F)
     pts = grid.sub_points(k).reshape(-1, 3)
-    fine = CoverageSolver(max_num_reflections=1)(scene, [tx], F, point_grid(pts))
+    fine = CoverageSolver(max_num_reflections=1)(scene, [tx], point_grid(pts), F)
     per_cell = (10 ** (fine.path_gain_db[0] / 10)).reshape(grid.num_cells, k * k).mean(axis=1)
     np.testing.assert_allclose(10 ** (avg.path_gain_db[0].ravel() / 10), per_cell, rtol=1e-12)
 
@@ -136,10 +136,10 @@ def test_adaptive_cell_average_matches_dense_sub_sampling():
     scene = street_scene()
     grid = plane_grid([-30.5, -30.5, 29.5, 29.5], 1.5, 2.0)
     tx = [[-20.0, -1.0, 6.0]]
-    dense = CoverageSolver(max_num_reflections=2, sub_samples=8)(scene, tx, F, grid)
+    dense = CoverageSolver(max_num_reflections=2, sub_samples=8)(scene, tx, grid, F)
     adaptive = CoverageSolver(max_num_reflections=2, sub_samples=8,
-                              cell_average="adaptive")(scene, tx, F, grid)
-    centre = CoverageSolver(max_num_reflections=2)(scene, tx, F, grid)
+                              cell_average="adaptive")(scene, tx, grid, F)
+    centre = CoverageSolver(max_num_reflections=2)(scene, tx, grid, F)
     np.testing.assert_array_equal(adaptive.mask, dense.mask)
     a, d, c = (m.path_gain_db[0][~dense.mask] for m in (adaptive, dense, centre))
     both = np.isfinite(a) & np.isfinite(d)
@@ -161,18 +161,18 @@ def test_path_tree_is_reused_and_workers_give_the_same_map():
     tx = [[-20.0, -1.0, 6.0], [20.0, 20.0, 8.0]]
     coverage.clear_path_trees()
     serial = CoverageSolver(max_num_reflections=2, tile_size=300)
-    first = serial(scene, tx, F, grid)
+    first = serial(scene, tx, grid, F)
     trees = dict(coverage._TREES)
     assert len(trees) == 2
-    again = serial(scene, tx, F, grid)
+    again = serial(scene, tx, grid, F)
     assert all(coverage._TREES[k] is v for k, v in trees.items())   # reused, not rebuilt
-    parallel = CoverageSolver(max_num_reflections=2, tile_size=300, workers=2)(scene, tx, F, grid)
+    parallel = CoverageSolver(max_num_reflections=2, tile_size=300, workers=2)(scene, tx, grid, F)
     adaptive_1 = CoverageSolver(max_num_reflections=2, sub_samples=4, cell_average="adaptive",
-                                tile_size=300)(scene, tx, F, grid)
+                                tile_size=300)(scene, tx, grid, F)
     adaptive_2 = CoverageSolver(max_num_reflections=2, sub_samples=4, cell_average="adaptive",
-                                tile_size=300, workers=2)(scene, tx, F, grid)
+                                tile_size=300, workers=2)(scene, tx, grid, F)
     adaptive_whole = CoverageSolver(max_num_reflections=2, sub_samples=4, cell_average="adaptive",
-                                    tile_size=100_000)(scene, tx, F, grid)   # one band of rows
+                                    tile_size=100_000)(scene, tx, grid, F)   # one band of rows
     for a, b in ((first, again), (first, parallel), (adaptive_1, adaptive_2),
                  (adaptive_1, adaptive_whole)):
         np.testing.assert_array_equal(a.path_gain_db, b.path_gain_db)
@@ -185,7 +185,7 @@ def test_pruning_modes_give_the_same_map():
     scene = street_scene()
     grid = plane_grid([-30.5, -30.5, 29.5, 29.5], 1.5, 3.0)
     tx = [[-20.0, -1.0, 6.0]]
-    maps = [CoverageSolver(max_num_reflections=3, pruning=p)(scene, tx, F, grid)
+    maps = [CoverageSolver(max_num_reflections=3, pruning=p)(scene, tx, grid, F)
             for p in ("none", "beam", "graph", "visible")]
     for m in maps[1:]:
         np.testing.assert_allclose(m.path_gain_db, maps[0].path_gain_db, rtol=1e-12, atol=0)
@@ -202,9 +202,9 @@ def test_compiled_back_tracking_equals_numpy(monkeypatch):
     tx = [[-20.0, -1.0, 6.0]]
     # (two transmissions: a path through a closed block enters and leaves it)
     solver = CoverageSolver(max_num_reflections=2, max_num_transmissions=2, max_depth=3)
-    fast = solver(scene, tx, F, grid)
+    fast = solver(scene, tx, grid, F)
     monkeypatch.setattr(compiled, "ENABLED", False)
-    reference = solver(scene, tx, F, grid)
+    reference = solver(scene, tx, grid, F)
     np.testing.assert_array_equal(fast.path_gain_db, reference.path_gain_db)
     np.testing.assert_array_equal(fast.num_paths, reference.num_paths)
     assert any("T" in t for t in fast.path_types)   # transmissions were exercised

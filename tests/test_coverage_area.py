@@ -4,14 +4,14 @@ geometry, convergence of point sub-sampling to the area map, the point-method fa
 import numpy as np
 import pytest
 
-from raypath.visibility import compiled
 from raypath.physics.materials import SPEED_OF_LIGHT, get_material
 from raypath.simulator.coverage import area as coverage_area
+from raypath.simulator.coverage.grid import plane_grid
 from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.coverage.tree import path_tree, resolve_pruning
-from raypath.simulator.coverage.grid import plane_grid
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import box_mesh, quad_mesh
+from raypath.visibility import compiled
 from tests.helpers import street_scene
 
 F = 3.5e9
@@ -77,11 +77,11 @@ def test_point_sub_sampling_converges_to_the_area_map():
     scene = _quad_scene([[10, -3, 0], [10, 3, 0], [10, 3, 4], [10, -3, 4]])
     grid = plane_grid([8.0, -8.0, 24.0, 8.0], 1.5, 1.0)
     tx = [[0.0, 0.0, 6.0]]
-    area = CoverageSolver(max_num_reflections=0, cell_average="area")(scene, tx, F, grid)
+    area = CoverageSolver(max_num_reflections=0, cell_average="area")(scene, tx, grid, F)
     a = 10 ** (area.path_gain_db[0] / 10)
     errs = []
     for k in (4, 16):
-        pts = CoverageSolver(max_num_reflections=0, sub_samples=k)(scene, tx, F, grid)
+        pts = CoverageSolver(max_num_reflections=0, sub_samples=k)(scene, tx, grid, F)
         p = 10 ** (pts.path_gain_db[0] / 10)
         assert np.array_equal(a > 0, p > 0) or k == 4
         errs.append(_rmse_db(p, a))
@@ -99,11 +99,11 @@ def test_street_area_map_matches_dense_points():
     grid = plane_grid([-30.537, -30.513, 29.463, 29.487], 1.5, 2.0)
     tx = [[-20.0, -1.0, 6.0]]
     area = CoverageSolver(max_num_reflections=2, cell_average="area", sub_samples=4)(
-        scene, tx, F, grid)
+        scene, tx, grid, F)
     a = 10 ** (area.path_gain_db[0] / 10)
     errs = []
     for k in (4, 12):
-        dense = CoverageSolver(max_num_reflections=2, sub_samples=k)(scene, tx, F, grid)
+        dense = CoverageSolver(max_num_reflections=2, sub_samples=k)(scene, tx, grid, F)
         d = 10 ** (dense.path_gain_db[0] / 10)
         errs.append(_rmse_db(d, a))
         assert np.sum((d > 0) & ~(a > 0)) == 0          # no footprint missed
@@ -121,9 +121,9 @@ def test_images_on_the_grid_plane_use_the_point_method():
     grid = plane_grid([1.0, -10.0, 21.0, 10.0], 1.5, 1.0)
     tx = [[5.0, 0.0, 1.5]]
     area = CoverageSolver(max_num_reflections=1, cell_average="area", sub_samples=4)(
-        scene, tx, F, grid)
+        scene, tx, grid, F)
     adaptive = CoverageSolver(max_num_reflections=1, cell_average="adaptive", sub_samples=4)(
-        scene, tx, F, grid)
+        scene, tx, grid, F)
     np.testing.assert_array_equal(area.path_gain_db, adaptive.path_gain_db)
     assert area.metadata["stats"]["candidates_point_method"] == 2
 
@@ -138,9 +138,9 @@ def test_ground_and_block_with_two_transmitters():
     grid = plane_grid([-21, -21, 21, 21], 1.5, 2.0)
     txs = [[-15.0, -12.0, 6.0], [14.0, 9.0, 3.0]]
     area = CoverageSolver(max_num_reflections=2, cell_average="area", sub_samples=4,
-                          noise_dbm=-100.0)(scene, txs, F, grid)
+                          noise_dbm=-100.0)(scene, txs, grid, F)
     dense = CoverageSolver(max_num_reflections=2, sub_samples=12, noise_dbm=-100.0)(
-        scene, txs, F, grid)
+        scene, txs, grid, F)
     np.testing.assert_array_equal(area.mask, dense.mask)
     a, d = 10 ** (area.path_gain_db / 10), 10 ** (dense.path_gain_db / 10)
     assert _rmse_db(d, a) < 0.2
@@ -154,9 +154,9 @@ def test_compiled_kernels_equal_python(monkeypatch):
     grid = plane_grid([-30.5, -30.5, 29.5, 29.5], 1.5, 2.0)
     tx = [[-20.0, -1.0, 6.0]]
     solver = CoverageSolver(max_num_reflections=2, cell_average="area", sub_samples=4)
-    fast = solver(scene, tx, F, grid)
+    fast = solver(scene, tx, grid, F)
     monkeypatch.setattr(compiled, "ENABLED", False)
-    slow = solver(scene, tx, F, grid)
+    slow = solver(scene, tx, grid, F)
     np.testing.assert_array_equal(fast.path_gain_db, slow.path_gain_db)
     np.testing.assert_array_equal(fast.num_paths, slow.num_paths)
 
@@ -169,7 +169,9 @@ def test_area_mode_errors():
         CoverageSolver(cell_average="area", coherent=True)
     scene = _quad_scene([[10, -3, 0], [10, 3, 0], [10, 3, 4], [10, -3, 4]])
     with pytest.raises(RaypathError, match="plane grid"):
-        CoverageSolver(cell_average="area")(scene, [[0, 0, 6.0]], F, point_grid([[1, 1, 1.5]]))
+        CoverageSolver(cell_average="area")(scene, [[0, 0, 6.0]], point_grid([[1, 1, 1.5]]), F)
+    with pytest.raises(RaypathError, match="grid comes before the frequency"):
+        CoverageSolver()(scene, [[0, 0, 6.0]], F, point_grid([[1, 1, 1.5]]))
 
 
 def test_workers_and_chunks_give_the_same_map(monkeypatch):
@@ -177,11 +179,11 @@ def test_workers_and_chunks_give_the_same_map(monkeypatch):
     grid = plane_grid([-30.5, -30.5, 29.5, 29.5], 1.5, 2.0)
     tx = [[-20.0, -1.0, 6.0]]
     one = CoverageSolver(max_num_reflections=2, cell_average="area", sub_samples=4)(
-        scene, tx, F, grid)
+        scene, tx, grid, F)
     monkeypatch.setattr(coverage_area, "POINTS_PER_CHUNK", 500)
     monkeypatch.setattr(coverage_area, "CANDIDATES_PER_TASK", 7)
     two = CoverageSolver(max_num_reflections=2, cell_average="area", sub_samples=4,
-                         workers=2)(scene, tx, F, grid)
+                         workers=2)(scene, tx, grid, F)
     np.testing.assert_allclose(two.path_gain_db, one.path_gain_db, rtol=1e-12)
     np.testing.assert_array_equal(two.num_paths, one.num_paths)
     np.testing.assert_array_equal(two.strongest, one.strongest)
@@ -205,7 +207,7 @@ def test_transmission_footprint_is_the_shadow():
     assert t_area == pytest.approx(shadow, rel=1e-9)
     assert los_area == pytest.approx(25.0 * 20.0 - shadow, rel=1e-9)
     area = CoverageSolver(max_num_reflections=0, max_num_transmissions=1,
-                          cell_average="area")(scene, [tx], F, grid)
+                          cell_average="area")(scene, [tx], grid, F)
     assert set(area.path_types) == {"LOS", "T"}
     behind = area.strongest[0] == area.path_types.index("T")
     assert behind.sum() > 50
@@ -223,8 +225,8 @@ def test_grid_on_the_walls_and_degenerate_corners():
     grid = plane_grid([lo[0], lo[1], hi[0], hi[1]], lo[2] + 1.0, 0.5)
     tx = [[5.3, 2.2, 2.0]]
     kw = dict(max_num_reflections=2, max_num_transmissions=1)
-    area = CoverageSolver(cell_average="area", sub_samples=4, **kw)(scene, tx, F, grid)
-    adaptive = CoverageSolver(cell_average="adaptive", sub_samples=8, **kw)(scene, tx, F, grid)
+    area = CoverageSolver(cell_average="area", sub_samples=4, **kw)(scene, tx, grid, F)
+    adaptive = CoverageSolver(cell_average="adaptive", sub_samples=8, **kw)(scene, tx, grid, F)
     assert area.metadata["stats"]["area_degenerate_points"] >= 1
     a, d = 10 ** (area.path_gain_db[0] / 10), 10 ** (adaptive.path_gain_db[0] / 10)
     assert np.array_equal(a > 0, d > 0)

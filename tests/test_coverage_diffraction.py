@@ -6,8 +6,8 @@ import pytest
 from scipy.special import fresnel
 
 from raypath.physics.materials import SPEED_OF_LIGHT, get_material
-from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.coverage.grid import plane_grid
+from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.paths.solver import PathSolver
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import quad_mesh
@@ -24,7 +24,7 @@ def test_point_map_equals_path_solver_incoherent_sum(lit_region):
     tx = np.array([-20.0, -1.0, 6.0])
     opts = dict(max_num_reflections=1, max_num_diffractions=1, diffraction_lit_region=lit_region,
                 diffraction_model="luebbers")
-    cmap = CoverageSolver(**opts)(scene, [tx], F, grid)
+    cmap = CoverageSolver(**opts)(scene, [tx], grid, F)
     ps = PathSolver(**opts)(scene, tx, grid.points, F)
     power = np.zeros(grid.num_cells)
     np.add.at(power, ps.rx, np.abs(ps.a) ** 2)
@@ -94,7 +94,7 @@ def test_map_behind_a_half_plane_is_the_utd_value():
     tx = np.array([-12.0, 3.0, 1.5])
     grid = plane_grid([0.7, -20.3, 20.7, 19.7], 1.5, 2.0)
     cmap = CoverageSolver(max_num_reflections=1, max_num_diffractions=1, diffraction_model="pec",
-                          mask_buildings=False)(scene, [tx], F, grid)
+                          mask_buildings=False)(scene, [tx], grid, F)
     p = grid.points
     y_cross = tx[1] + (p[:, 1] - tx[1]) * (-tx[0]) / (p[:, 0] - tx[0])
     los = np.where(y_cross > 0, (LAM / (4 * np.pi * np.linalg.norm(p - tx, axis=1))) ** 2, 0.0)
@@ -110,12 +110,12 @@ def test_tiles_workers_and_adaptive_bands_give_the_same_map():
     grid = plane_grid([-30.5, -30.5, 29.5, 29.5], 1.5, 3.0)
     tx = [[-20.0, -1.0, 6.0]]
     opts = dict(max_num_reflections=1, max_num_diffractions=1)
-    whole = CoverageSolver(tile_size=100_000, **opts)(scene, tx, F, grid)
-    tiled = CoverageSolver(tile_size=97, **opts)(scene, tx, F, grid)
-    forked = CoverageSolver(tile_size=150, workers=2, **opts)(scene, tx, F, grid)
+    whole = CoverageSolver(tile_size=100_000, **opts)(scene, tx, grid, F)
+    tiled = CoverageSolver(tile_size=97, **opts)(scene, tx, grid, F)
+    forked = CoverageSolver(tile_size=150, workers=2, **opts)(scene, tx, grid, F)
     ad = dict(sub_samples=3, cell_average="adaptive", **opts)
-    adaptive_1 = CoverageSolver(tile_size=100_000, **ad)(scene, tx, F, grid)
-    adaptive_2 = CoverageSolver(tile_size=90, workers=2, **ad)(scene, tx, F, grid)
+    adaptive_1 = CoverageSolver(tile_size=100_000, **ad)(scene, tx, grid, F)
+    adaptive_2 = CoverageSolver(tile_size=90, workers=2, **ad)(scene, tx, grid, F)
     for a, b in ((whole, tiled), (whole, forked), (adaptive_1, adaptive_2)):
         np.testing.assert_array_equal(a.path_gain_db, b.path_gain_db)
         np.testing.assert_array_equal(a.num_paths, b.num_paths)
@@ -135,9 +135,9 @@ def test_adaptive_with_diffraction_matches_dense_sub_sampling():
     for lit in (True, False):
         opts = dict(max_num_reflections=1, max_num_diffractions=1, diffraction_lit_region=lit,
                     sub_samples=6)
-        dense = CoverageSolver(**opts)(scene, tx, F, grid)
-        adaptive = CoverageSolver(cell_average="adaptive", **opts)(scene, tx, F, grid)
-        centre = CoverageSolver(**{**opts, "sub_samples": 1})(scene, tx, F, grid)
+        dense = CoverageSolver(**opts)(scene, tx, grid, F)
+        adaptive = CoverageSolver(cell_average="adaptive", **opts)(scene, tx, grid, F)
+        centre = CoverageSolver(**{**opts, "sub_samples": 1})(scene, tx, grid, F)
         a, d, c = (m.path_gain_db[0][~dense.mask] for m in (adaptive, dense, centre))
         both = np.isfinite(a) & np.isfinite(d) & np.isfinite(c)
         assert both.mean() > 0.8
@@ -235,8 +235,9 @@ def test_api_coverage_request_with_diffraction(tmp_path):
     result = json.loads((tmp_path / "result.json").read_text())
     assert "diffraction (up to 1, pec, lit region on)" in json.dumps(result)
     cmap = CoverageSolver(max_num_reflections=1, max_num_diffractions=1,
-                          diffraction_model="pec")(scene, [[-60.0, 0.0, 8.0]], 3.5e9,
-                                                   plane_grid([-80, -30, 80, 30], 1.5, 8.0))
+                          diffraction_model="pec")(scene, [[-60.0, 0.0, 8.0]],
+                                                   plane_grid([-80, -30, 80, 30], 1.5, 8.0),
+                                                   3.5e9)
     npz = np.load(tmp_path / "result.npz")
     np.testing.assert_array_equal(npz["path_gain_db"], cmap.path_gain_db[0])
     with pytest.raises(ApiError, match="RAYPATH_MAX_COVERAGE_DIFFRACTIONS"):

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.coverage.grid import plane_grid
+from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.io.scenes import load_scene
 
 F = 3.5e9
@@ -42,7 +42,7 @@ def compare(rt, name, tx, center, size, cell, depth, rays, pruning, mode="adapti
     assert np.allclose(grid.points[:, :2], centres.reshape(-1, 3)[:, :2], atol=1e-3)
     cmap = CoverageSolver(max_num_reflections=depth, sub_samples=k, cell_average=mode,
                           mask_buildings=False, pruning=pruning)(
-        load_scene(f"sionna:{name}"), [tx], F, grid)
+        load_scene(f"sionna:{name}"), [tx], grid, F)
     ours = np.where(np.isfinite(cmap.path_gain_db[0]), 10 ** (cmap.path_gain_db[0] / 10), 0.0)
     both = (ours > 0) & (ref > 0)
     d = 10 * np.log10(ours[both]) - 10 * np.log10(ref[both])
@@ -99,7 +99,7 @@ def test_street_canyon_map_with_diffraction_matches_sionna(sionna):
     for solver in (CoverageSolver(max_num_reflections=3, **common),
                    CoverageSolver(max_num_reflections=0, max_num_diffractions=1, max_depth=1,
                                   los=False, diffraction_model="sionna", **common)):
-        g = solver(scene, [tx], F, grid).path_gain_db[0]
+        g = solver(scene, [tx], grid, F).path_gain_db[0]
         ours = ours + np.where(np.isfinite(g), 10 ** (g / 10), 0.0)
     both = (ours > 0) & (ref > 0)
     rmse = float(np.sqrt(np.mean((10 * np.log10(ours[both] / ref[both])) ** 2)))

@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import shapely
 
-from raypath.visibility import compiled
+from raypath.physics.materials import get_material
 from raypath.simulator.coverage import lit_regions as lr
+from raypath.simulator.coverage.area import scene_pieces
 from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.coverage.tree import path_tree
-from raypath.simulator.coverage.area import scene_pieces
 from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import box_mesh
-from raypath.physics.materials import get_material
+from raypath.visibility import compiled
 
 
 def _lit_both(scene, tx, height, rect, **orders):

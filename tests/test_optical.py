@@ -15,10 +15,10 @@ import pytest
 from raypath.physics.materials import get_material
 from raypath.physics.optics import (SPEED_OF_LIGHT, LambertianSource, OpticsParameterError,
                                     Receiver, brdf, phong, sample_brdf, surface_optics)
-from raypath.simulator.optical.setup import OpticalError, make_grid, prepare, scene_devices
-from raypath.simulator.optical.response import convolve_pulse
-from raypath.simulator.optical.quadrature import first_bounce_quadrature, los_response
 from raypath.simulator.optical.montecarlo import impulse_response, trace_emitter, trace_receiver
+from raypath.simulator.optical.quadrature import first_bounce_quadrature, los_response
+from raypath.simulator.optical.response import convolve_pulse
+from raypath.simulator.optical.setup import OpticalError, make_grid, prepare, scene_devices
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import box_mesh
 

@@ -10,10 +10,11 @@ from raypath.physics.materials import SPEED_OF_LIGHT, get_material
 from raypath.physics.multilayer import sionna_slab_coefficients
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.io.scenes import load_scene
-from raypath.simulator.paths.solver import PathSolver, Receivers, Transmitter, evaluate
+from raypath.simulator.paths.solver import PathSolver, evaluate
+from raypath.simulator.scene.devices import Receivers, Transmitter
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import quad_mesh
-from tests.path_checks import check_geometry_independently
+from references.path_checks import check_geometry_independently
 
 F = 3.5e9
 LAM = SPEED_OF_LIGHT / F
@@ -344,7 +345,7 @@ def test_multilayer_model_and_fallback_for_layer_stacks():
             np.testing.assert_allclose(exact.a[i], slab.a[i], rtol=1e-9)
         else:
             f = slab.primitives[i, 0]
-            k = slab.vertices[i, 0] - slab.transmitter
+            k = slab.vertices[i, 0] - slab.transmitters[0]
             cos_t = abs(k @ scene.faces.normal[f]) / np.linalg.norm(k)
             d = scene.material_of_face(f).thickness_m
             np.testing.assert_allclose(exact.a[i], slab.a[i] * np.exp(1j * k0 * d * cos_t),

@@ -9,8 +9,9 @@ import numpy as np
 from typer.testing import CliRunner
 
 from raypath.cli.app import app
+from raypath.simulator.io.paths_io import paths_csv_text, write_paths_npz
 from raypath.simulator.io.scenes import load_scene
-from raypath.simulator.io.paths_io import paths_csv_text, read_paths_npz, write_paths_npz
+from raypath.simulator.paths.pathset import PathSet
 from raypath.simulator.paths.solver import PathSolver
 
 runner = CliRunner()
@@ -56,7 +57,7 @@ def test_csv_and_npz_writers(tmp_path):
     assert len(rows) == ps.num_paths
     assert complex(float(rows[0]["a_re"]), float(rows[0]["a_im"])) == ps.a[0]
     write_paths_npz(ps, tmp_path / "p.npz")
-    back = read_paths_npz(tmp_path / "p.npz")
+    back = PathSet.load(tmp_path / "p.npz")
     np.testing.assert_array_equal(back.a, ps.a)
     np.testing.assert_array_equal(back.vertices, ps.vertices)
     assert back.metadata["solver"] == ps.metadata["solver"]

@@ -18,54 +18,31 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from raypath.physics.antennas import Antenna
 from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial
-from raypath.simulator.interactions import InteractionType
 from raypath.simulator.errors import RaypathError
+from raypath.simulator.interactions import InteractionType
 from raypath.simulator.io.scenes import load_scene
-from raypath.simulator.paths.geometry import Receivers, Transmitter
 from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.scene.devices import Receivers, Transmitter
 from raypath.simulator.scene.model import MeshObject, build_scene
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "validation" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from references import wedge_exact
+from references.diffraction_cases import (PEC, field, on_edges, quad, two_screens,
+                                         two_screens_dd_sweep)
+from references.knife_edge import fresnel_kirchhoff_double
 
 
-utd_exact = _load("utd_exact")
-knife = _load("double_knife_edge")
-
-PEC = ConstantMaterial(name="pec", relative_permittivity=1.0, conductivity_s_per_m=1e18)
 CONCRETE_LIKE = ConstantMaterial(name="lossy", relative_permittivity=5.0, conductivity_s_per_m=0.1)
-
-
-def quad(corners):
-    return np.asarray(corners, float), np.array([[0, 1, 2], [0, 2, 3]])
 
 
 def half_plane_scene(size, material=PEC):
     """A screen in the plane y = 0, x in [0, size], z in [-size, size]; edge on the z axis."""
     v, t = quad([[0, 0, -size], [size, 0, -size], [size, 0, size], [0, 0, size]])
     return build_scene("half_plane", [MeshObject("screen", v, t, material)])
-
-
-def field(ps, keep=None):
-    """Sum of a exp(-j 2 pi f tau) per receiver over the paths ``keep`` (all by default)."""
-    u = np.zeros(len(ps.receivers), complex)
-    idx = np.arange(ps.num_paths) if keep is None else np.flatnonzero(keep)
-    np.add.at(u, ps.rx[idx], ps.a[idx] * np.exp(-2j * np.pi * ps.frequency_hz * ps.delay_s[idx]))
-    return u
 
 
 def jump_free(u, tol=1e-6):
@@ -76,12 +53,6 @@ def jump_free(u, tol=1e-6):
     its two sides, a pure jump has a zero second difference."""
     u = np.asarray(u)
     return np.abs(np.diff(u, 2)).max() / np.abs(u).max() < tol
-
-
-def on_edges(ps, wedge_ids):
-    """Paths whose diffractions are all on ``wedge_ids``."""
-    mask = ps.interaction_mask & (ps.types == InteractionType.DIFFRACTION)
-    return ~np.any(mask & ~np.isin(ps.primitives, wedge_ids), axis=1)
 
 
 def z_edge(scene):
@@ -190,7 +161,7 @@ def test_half_plane_total_field_is_sommerfeld(frequency_hz, pol):
     sign = 1.0 if pol == "V" else -1.0
     u /= sign * lam / (4 * np.pi * far) * np.exp(-1j * k * far)
     # V: E along the edge (soft); H: E normal to the edge, H along it (hard).
-    exact = utd_exact.sommerfeld_half_plane(k, rho, phis, phi_p, "soft" if pol == "V" else "hard")
+    exact = wedge_exact.sommerfeld_half_plane(k, rho, phis, phi_p, "soft" if pol == "V" else "hard")
     err = np.abs(np.abs(u) - np.abs(exact)) / np.abs(exact)
     rel = np.abs(u - exact) / np.abs(exact)
     assert err.max() < 1e-6 and rel.max() < 1e-6, (err.max(), rel.max())
@@ -277,38 +248,6 @@ def test_almost_flat_wedge_is_finite_and_continuous():
     assert jump_free(u)
 
 
-# --------------------------------------------------------------------- two screens
-def two_screens(d=100.0, heights=(3.0, 2.0), width=300.0, bottom=-60.0):
-    objs = []
-    for i, h in enumerate(heights):
-        x = d * (i + 1)
-        objs.append(MeshObject(f"screen{i}", *quad([[x, -width, bottom], [x, width, bottom],
-                                                    [x, width, h], [x, -width, h]]), PEC))
-    scene = build_scene("two_screens", objs)
-    w = scene.wedges
-    top = np.flatnonzero(np.isclose(w.start[:, 2], heights[0]) & np.isclose(w.end[:, 2], heights[0])
-                         | np.isclose(w.start[:, 2], heights[1]) & np.isclose(w.end[:, 2], heights[1]))
-    return scene, top
-
-
-def two_screens_dd_sweep(pol="H", frequency_hz=30e9, heights_rx=np.linspace(-3.0, 3.0, 7)):
-    """(h_rx, UTD DD field [dB], Fresnel-Kirchhoff [dB]) rows behind two PEC screens."""
-    d, (h1, h2) = 100.0, (3.0, 2.0)
-    scene, top = two_screens(d, (h1, h2))
-    lam = SPEED_OF_LIGHT / frequency_hz
-    rx = np.stack([np.full(len(heights_rx), 3 * d), np.zeros(len(heights_rx)), heights_rx], 1)
-    ant = Antenna("iso", pol)
-    ps = PathSolver(0, 0, max_num_diffractions=2, max_depth=2)(
-        scene, Transmitter((0.0, 0.0, 0.0), antenna=ant), Receivers(rx, antenna=ant), frequency_hz)
-    u = field(ps, on_edges(ps, top))
-    free = lam / (4 * np.pi * np.linalg.norm(rx, axis=1))
-    rows = []
-    for j, h in enumerate(heights_rx):
-        ref = knife.fresnel_kirchhoff_double(lam, d, d, d, h1, h2, h)
-        rows.append((float(h), float(20 * np.log10(abs(u[j]) / free[j])), float(20 * np.log10(abs(ref)))))
-    return rows
-
-
 @pytest.mark.parametrize("pol", ["H", "V"], ids=["soft", "hard"])
 def test_double_knife_edge_against_fresnel_kirchhoff(pol):
     rows = two_screens_dd_sweep(pol)
@@ -320,7 +259,7 @@ def test_fresnel_kirchhoff_reference_orthant_limit():
     """Both edges on the line of sight: E/E0 = 1/4 + asin(rho)/(2 pi) (Gaussian orthant)."""
     for d1, d2, d3 in ((100, 100, 100), (100, 50, 200)):
         rho = (1 / d2) / np.sqrt((1 / d1 + 1 / d2) * (1 / d2 + 1 / d3))
-        got = knife.fresnel_kirchhoff_double(0.1, d1, d2, d3, 0.0, 0.0)
+        got = fresnel_kirchhoff_double(0.1, d1, d2, d3, 0.0, 0.0)
         assert abs(got - (0.25 + np.arcsin(rho) / (2 * np.pi))) < 1e-10
 
 
@@ -384,7 +323,7 @@ def test_wedge_total_field_against_eigenfunction_series(n):
     ps = PathSolver(1, 0, max_depth=1, max_num_diffractions=1, diffraction_model="pec")(
         scene, tx, rx, f)
     u = field(ps, on_edges(ps, edge)) / (lam / (4 * np.pi * far) * np.exp(-1j * k * far))
-    exact = utd_exact.wedge_series_plane_wave(n, k, rho, phis, phi_p, "soft")
+    exact = wedge_exact.wedge_series_plane_wave(n, k, rho, phis, phi_p, "soft")
     assert np.max(np.abs(u - exact)) / np.max(np.abs(exact)) < 1e-2
 
 
@@ -443,7 +382,7 @@ def test_double_knife_edge_nearly_in_line_against_fresnel_kirchhoff(pol):
                 scene, Transmitter((0.0, 0.0, zs), antenna=ant), Receivers(rx, antenna=ant), f)
             u = field(ps, on_edges(ps, top))[0]
             free = lam / (4 * np.pi * np.linalg.norm(rx[0] - [0, 0, zs]))
-            ref = knife.fresnel_kirchhoff_double(lam, d, d, d, h1 - zs, h2 - zs, -zs)
+            ref = fresnel_kirchhoff_double(lam, d, d, d, h1 - zs, h2 - zs, -zs)
             worst = max(worst, abs(20 * np.log10(abs(u) / free / abs(ref))))
     assert worst < 0.5, worst
 

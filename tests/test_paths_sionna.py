@@ -17,39 +17,8 @@ from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.paths.solver import PathSolver
 from raypath.simulator.sionna_bridge import (flatten, match, run_path_solver, set_devices,
                                              sionna_scene)
-from tests.path_checks import check_geometry_independently
-
-F = 3.5e9
-
-CASES = {
-    "simple_reflector": ([-0.5, 0.0, 1.0], [[0.5, 0.0, 1.0], [0.3, 0.2, 0.5], [0.1, -0.4, 2.0]]),
-    "double_reflector": ([-15.0, 0.0, 5.0], [[-5.0, 0.0, 5.0], [-3.0, 2.0, 3.0], [-10.0, -4.0, 8.0]]),
-    "triple_reflector": ([-10.0, 0.0, 5.0], [[10.0, 0.0, 5.0], [5.0, 3.0, 2.0], [15.0, -2.0, 7.0]]),
-    "floor_wall": ([-1.0, 0.2, 1.5], [[1.5, -0.3, 1.0], [-1.5, 1.0, 2.0], [1.0, 1.0, 0.5]]),
-    "box": ([1.0, -1.0, 2.0], [[-2.0, 3.0, 1.5], [3.0, 3.0, 4.0]]),
-    "simple_street_canyon": ([0.0, 0.0, 10.0], [[30.0, 5.0, 1.5], [-40.0, -3.0, 2.0],
-                                               [20.0, 30.0, 1.5]]),
-}
-
-_cache: dict = {}
-
-
-def sionna_paths(rt, name, tx, rx, refraction):
-    key = (name, refraction)
-    if key not in _cache:
-        scene = sionna_scene(rt, name, F)
-        set_devices(rt, scene, tx, rx)
-        _cache[key] = flatten(run_path_solver(rt, scene, 3, refraction))
-    return _cache[key]
-
-
-def compare(rt, name, refraction):
-    tx, rx = CASES[name]
-    scene = load_scene(f"sionna:{name}")
-    ours = PathSolver(3, 3 if refraction else 0, max_depth=3)(scene, tx, rx, F)
-    theirs = sionna_paths(rt, name, tx, rx, refraction)
-    pairs, only_ours, only_sionna = match(ours, theirs, 1e-4 * scene.scale + 1e-4)
-    return scene, ours, theirs, pairs, only_ours, only_sionna
+from references.path_checks import check_geometry_independently
+from references.sionna_paths import CASES, F, compare
 
 
 @pytest.mark.sionna
@@ -78,7 +47,7 @@ def test_antenna_patterns_polarisation_and_orientation_match_sionna(sionna, name
     """TR 38.901 element, H-polarised and turned at the transmitter; a tilted V half-wave
     dipole at the receivers; transmissions on: Sionna's a for the same paths."""
     from raypath.physics.antennas import Antenna
-    from raypath.simulator.paths.solver import Receivers, Transmitter
+    from raypath.simulator.scene.devices import Receivers, Transmitter
 
     tx_ant, rx_ant = Antenna("tr38901", "H"), Antenna("hw_dipole", "V")
     tx_ori, rx_ori = (0.6, -0.3, 0.2), (-1.1, 0.4, 0.0)

@@ -6,8 +6,9 @@ import pytest
 from raypath.physics.antennas import Antenna
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.io.scenes import load_scene
-from raypath.simulator.paths.solver import PathSolver, Receivers, Transmitter, evaluate
 from raypath.simulator.paths.field import path_response
+from raypath.simulator.paths.solver import PathSolver, evaluate
+from raypath.simulator.scene.devices import Receivers, Transmitter
 
 
 @pytest.fixture(scope="module")

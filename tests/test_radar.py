@@ -9,12 +9,12 @@ import pytest
 
 from raypath.physics.antennas import rotation_matrix
 from raypath.physics.signals import frequency_grid
-from raypath.simulator.wideband import radar as rd
 from raypath.simulator.errors import RaypathError
-from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.io.antenna_table import read_pattern_table
+from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.io.wideband_io import antenna_from_spec
 from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.wideband import radar as rd
 
 C = 299792458.0
 SCENES = Path(__file__).resolve().parents[1] / "scenes"

@@ -28,13 +28,13 @@ def test_axial_source_in_a_circular_tunnel_matches_the_closed_form():
     r = 0.8
     rx = np.array([[40.0, r, zc]])
     p = TunnelSolver(max_reflections=1, rays=20000, cone_half_angle_deg=90)(tun, tx, rx)
-    refl = np.flatnonzero(p.order == 1)
+    refl = np.flatnonzero(p.num_interactions == 1)
     assert p.num_paths == 3 and refl.size == 2
     f = 9e8
     lam = SPEED_OF_LIGHT / f
     a_num = p.coefficients(f, "V")
     for i in refl:
-        near = p.points[i, 0, 1] > 0            # reflection on the receiver's side
+        near = p.vertices[i, 0, 1] > 0            # reflection on the receiver's side
         rad = (a - r) if near else (a + r)     # in-plane distance wall -> receiver
         trans = a + rad                        # in-plane length of the path
         L = np.hypot(trans, 30.0)
@@ -68,13 +68,13 @@ def test_ray_tube_jacobian_matches_finite_differences(profile, section):
     rx = (ax_rx + np.array([0.0, 0.0, -0.2]))[None, :]
     p = TunnelSolver(max_reflections=4, rays=20000, cone_half_angle_deg=60)(tun, tx, rx)
     curved = [i for i in range(p.num_paths)
-              if any(tun.surfaces[s].kind != "plane" for s in p.surfaces[i, :p.order[i]])]
+              if any(tun.surfaces[s].kind != "plane" for s in p.primitives[i, :p.num_interactions[i]])]
     assert len(curved) >= 5
     rel_focus = []
     for i in curved[:12]:
         d0 = p.d_launch[i:i + 1]
-        seq = p.surfaces[i:i + 1]
-        od = p.order[i:i + 1]
+        seq = p.primitives[i:i + 1]
+        od = p.num_interactions[i:i + 1]
         base = trace_sequence(tun, tx, d0, seq, od, rx)
         assert base["ok"][0] and np.linalg.norm(base["err"][0]) < 1e-6
         e1, e2 = transverse_basis(d0)
@@ -107,7 +107,7 @@ def test_huge_radius_tends_to_the_straight_tunnel():
         rx = (ax + np.array([0.0, 0.0, -0.3]))[None, :]
         p = TunnelSolver(max_reflections=5, rays=20000, cone_half_angle_deg=45)(tun, tx, rx)
         a = p.coefficients(9e8, "H")
-        out.append((p.num_paths, np.bincount(p.order, weights=np.abs(a) ** 2)))
+        out.append((p.num_paths, np.bincount(p.num_interactions, weights=np.abs(a) ** 2)))
     assert out[0][0] == out[1][0] == 2 * 25 + 10 + 1
     assert np.max(np.abs(10 * np.log10(out[0][1] / out[1][1]))) < 0.1
 
@@ -122,7 +122,7 @@ def test_tiny_radius_and_grazing_whispering_gallery_are_finite():
     assert p.num_paths > 5
     a = p.coefficients(2.4e9, "V")
     assert np.all(np.isfinite(a)) and np.all(np.isfinite(p.tube_det))
-    assert np.all(p.order >= 1)               # the bend hides the line of sight
+    assert np.all(p.num_interactions >= 1)               # the bend hides the line of sight
     gain = p.received_gain(2.4e9, "V")
     assert np.isfinite(gain[0]) and gain[0] > 0
 
@@ -157,11 +157,11 @@ def test_receiver_next_to_a_line_caustic_converges_quickly(offset_m):
     tx = np.array([10.0, 0.0, zc])
     rx = np.array([[30.0, offset_m, zc]])
     p = TunnelSolver(max_reflections=1, rays=20000, cone_half_angle_deg=90)(tun, tx, rx)
-    assert p.num_paths == 3 and np.sum(p.order == 1) == 2
+    assert p.num_paths == 3 and np.sum(p.num_interactions == 1) == 2
     assert p.stats["lm_iterations"] <= 30
     assert p.stats["not_converged_close"] == 0 and "warnings" not in p.stats
-    refl = np.flatnonzero(p.order == 1)
-    assert np.sign(p.points[refl[0], 0, 1]) != np.sign(p.points[refl[1], 0, 1])
+    refl = np.flatnonzero(p.num_interactions == 1)
+    assert np.sign(p.vertices[refl[0], 0, 1]) != np.sign(p.vertices[refl[1], 0, 1])
 
 
 def test_iteration_bound_is_reported():
@@ -181,10 +181,10 @@ def test_concrete_material_at_grazing_high_order_is_finite():
     tx = np.array([2.0, 0.0, 1.5])
     rx = np.array([[999.0, 0.0, 1.5]])        # on the axis at the far end
     p = TunnelSolver(max_reflections=30, rays=60000, cone_half_angle_deg=8)(tun, tx, rx)
-    assert p.order.max() == 30
+    assert p.num_interactions.max() == 30
     a = p.coefficients(2.4e9, "V")
     assert np.all(np.isfinite(a))
-    assert np.max(p.cos_inc[p.order == 30][:, :30]) < 0.13   # grazing, about 7 degrees
+    assert np.max(p.cos_inc[p.num_interactions == 30][:, :30]) < 0.13   # grazing, about 7 degrees
 
 
 def test_facetted_mode_flat_facets_reduce_to_planar_tunnels():

@@ -7,8 +7,8 @@ import pytest
 
 from raypath.physics.materials import SPEED_OF_LIGHT, get_material
 from raypath.simulator.tunnel.solver import TunnelInputError, TunnelSolver, hammersley_directions
-from tests.tunnel_reference import image_coefficients, image_paths
 from raypath.visibility.tunnel_geometry import RectangularProfile, StraightSection, build_tunnel
+from references.tunnel_modes import image_coefficients, image_paths
 
 CONCRETE = get_material("itu_concrete")
 MATS = {"walls": CONCRETE, "floor": CONCRETE, "ceiling": CONCRETE}
@@ -45,7 +45,7 @@ def test_exact_image_set_and_powers(tunnel, k_max, rx, rays):
     assert np.allclose(paths.delay_s, paths.length_m / SPEED_OF_LIGHT)
     order = np.argsort([r["length"] for r in ref])
     counts = np.array([abs(r["m"]) + abs(r["n"]) for r in ref])[order]
-    assert np.array_equal(paths.order, counts)
+    assert np.array_equal(paths.num_interactions, counts)
     for f in (9e8, 2.4e9):
         eta = CONCRETE.eta(f)
         for pol in ("V", "H"):
@@ -124,14 +124,14 @@ def test_power_threshold_stops_weak_rays(tunnel):
     rx = np.array([[60.0, -0.5, 1.2]])
     full = TunnelSolver(max_reflections=10, rays=8000, cone_half_angle_deg=60)(tunnel, tx, rx)
     cut = TunnelSolver(max_reflections=10, rays=8000, cone_half_angle_deg=60,
-                       min_power_db=-20.0)(tunnel, tx, rx, threshold_frequency_hz=9e8)
+                       min_power_db=-20.0)(tunnel, tx, rx, frequency_hz=9e8)
     assert cut.stats["launch_power_cut"] > 0
     assert 0 < cut.num_paths < full.num_paths
     idx = np.searchsorted(full.length_m, cut.length_m)
     assert np.allclose(full.length_m[idx], cut.length_m, atol=1e-9)
     a_full, a_cut = full.coefficients(9e8, "V"), cut.coefficients(9e8, "V")
     assert np.allclose(a_full[idx], a_cut, rtol=1e-9)
-    with pytest.raises(TunnelInputError, match="threshold_frequency_hz"):
+    with pytest.raises(TunnelInputError, match="frequency_hz"):
         TunnelSolver(rays=100, min_power_db=-20.0)(tunnel, tx, rx)
 
 

@@ -24,15 +24,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial, get_material
+from raypath.physics.materials import SPEED_OF_LIGHT, get_material
 from raypath.simulator.tunnel.solver import TunnelSolver
-from tests.tunnel_reference import (circular_mode_sum, emslie_db_per_m, fit_db_per_100m,
-                                    image_coefficients, image_paths, marcatili_db_per_m,
-                                    rectangular_mode_sum)
-from raypath.visibility.tunnel_geometry import (CircularProfile, CurvedSection,
-                                                RectangularProfile, StraightSection, build_tunnel)
+from raypath.visibility.tunnel_geometry import (CurvedSection, RectangularProfile,
+                                                StraightSection, build_tunnel)
+from references.tunnel_modes import (ROCK, circular_case, circular_mode_sum, emslie_db_per_m,
+                                     fit_db_per_100m, gallery_db_per_m, image_coefficients,
+                                     image_paths, marcatili_db_per_m, rectangular_mode_sum)
 
-ROCK = ConstantMaterial(name="rock", relative_permittivity=5.0, conductivity_s_per_m=0.01)
 CONCRETE = get_material("itu_concrete")
 
 
@@ -96,46 +95,6 @@ def test_rectangular_gallery_2g4_emslie_full():
         assert fits[pol] == pytest.approx(ref, rel=0.10), (pol, fits[pol], ref)
 
 
-def bend_loss_factor(width, wavelength, radius):
-    """Side-wall loss of EH11 in a gentle bend over that of the straight guide.
-
-    Conformal mapping of the bend (radius R, width a) gives a straight guide with
-    ``n^2 = 1 + 2 y / R``; first-order perturbation couples the symmetric mode
-    ``cos(pi y / a)`` to the antisymmetric ``sin(2 pi y / a)`` with
-    ``c2 = 32 k^2 a^3 / (27 pi^4 R)``, ``2 c2 = 256 a^3 / (27 pi^2 lambda^2 R)``. The
-    wall loss goes with the squared normal derivative at the two walls,
-    ``(pi/a)^2 [(1 + 2 c2)^2 + (1 - 2 c2)^2]``, over the mode's norm ``1 + c2^2``:
-    factor ``(1 + 4 c2^2) / (1 + c2^2) = 1 + 3 c2^2 + O(c2^4)``. (An earlier version
-    left out the norm, ``1 + 4 c2^2``, a third too much extra loss.) Valid for
-    ``2 c2 << 1`` (method: Marcuse, "Light Transmission Optics", 2nd ed., 1982,
-    Sect. 9.3). Returns ``(factor, 2 c2)``. Used by validation/tunnel_modal.py to
-    show where geometrical optics departs from the wave result (see the README).
-    """
-    two_c2 = 256.0 * width**3 / (27.0 * np.pi**2 * wavelength**2 * radius)
-    c2 = 0.5 * two_c2
-    return (1.0 + 4.0 * c2**2) / (1.0 + c2**2), two_c2
-
-
-def gallery_db_per_m(frequency_hz, radius, height, eta_side, eta_fc, polarization):
-    """Attenuation in a strong bend (``a^3 >> lambda^2 R``), whispering-gallery regime.
-
-    The field hugs the concave outer wall; a ray grazing it at angle psi loses
-    ``4 psi Re(g)`` of its power per bounce (g = 1/sqrt(K-1) for TE, K/sqrt(K-1) for
-    TM) every ``2 R psi`` metres, i.e. ``2 Re(g) / R`` per metre whatever psi, the
-    leading term of the gallery-mode attenuation on a concave impedance wall (Mahmoud
-    and Wait, Radio Sci. 9(5), 1974: curvature makes the low-order modes cling to the
-    outer wall). Floor and ceiling keep their straight-guide (Emslie) term.
-    Leading order in ``g psi``: the exact Fresnel loss per bounce exceeds ``4 psi Re(g)``
-    by about ``(|g| psi)^2 / 3``, 0.2 % for TE and 4-7 % for TM at the 8 degrees of the
-    gallery rays in the test below.
-    """
-    lam = SPEED_OF_LIGHT / frequency_hz
-    te_s, tm_s = (1 / np.sqrt(eta_side - 1)).real, (eta_side / np.sqrt(eta_side - 1)).real
-    te_f, tm_f = (1 / np.sqrt(eta_fc - 1)).real, (eta_fc / np.sqrt(eta_fc - 1)).real
-    side, fc = (tm_s, te_f) if polarization == "H" else (te_s, tm_f)
-    return 4.343 * (2.0 * side / radius + lam**2 * fc / height**3)
-
-
 @pytest.fixture(scope="module")
 def strong_bend():
     """4 m x 3 m concrete tunnel, 10 m straight then R = 200 m left (a^3 / (lambda^2 R) =
@@ -192,9 +151,9 @@ def test_strong_bend_paths_turn_and_lose_as_gallery_rays(strong_bend):
     for r in range(p.receivers.shape[0]):
         idx = p.for_receiver(r)
         for i in idx[np.argsort(-a[idx])[:20]]:
-            o = p.order[i]
-            side = kinds[p.surfaces[i, :o]] == "cylinder"
-            sign = np.where(air_in[p.surfaces[i, :o]], 1.0, -1.0)[side]
+            o = p.num_interactions[i]
+            side = kinds[p.primitives[i, :o]] == "cylinder"
+            sign = np.where(air_in[p.primitives[i, :o]], 1.0, -1.0)[side]
             k_in = p.k_in[i, :o][side]
             cos_e = np.hypot(k_in[:, 0], k_in[:, 1])
             psi_h = np.arcsin(np.clip(p.cos_inc[i, :o][side] / cos_e, 0.0, 1.0))
@@ -240,24 +199,6 @@ def test_mode_sum_reference_matches_the_image_method():
         assert abs(10 * np.log10(g_mode / g_img)) < 0.3, pol
 
 
-def _circular_case(frequency_hz=9e8):
-    """900 MHz: radius 2 m, source 0.18 m and receivers 0.11 m off the axis, 400-1000 m.
-    2.4 GHz: the same scaled by 1/2 across (radius 1 m, offsets 0.09 m and 0.056 m), at
-    250-600 m, where the mode sum is EH11 (fits 2.976 / 2.979 vs 2.978 dB/100 m, ripple
-    0.35 dB; a 2 m tunnel reaches its far zone at 2.4 GHz only after several km)."""
-    if frequency_hz == 9e8:
-        a, scale, x0, x1 = 2.0, 1.0, 400.0, 1000.0
-    elif frequency_hz == 2.4e9:
-        a, scale, x0, x1 = 1.0, 0.5, 250.0, 600.0
-    else:
-        raise ValueError(frequency_hz)
-    tun = build_tunnel(CircularProfile(a), [StraightSection(x1 + 100.0)], {"walls": ROCK})
-    zc = tun.profile.axis_height
-    x = np.linspace(x0, x1, 31)
-    rx = np.stack([x, np.full_like(x, -0.1 * scale), np.full_like(x, zc - 0.05 * scale)], 1)
-    return tun, np.array([2.0, 0.15 * scale, zc + 0.1 * scale]), rx, x
-
-
 @pytest.mark.parametrize("frequency_hz", [9e8, 2.4e9])
 def test_circular_window_is_eh11_dominated(frequency_hz):
     """The full mode sum at the circular test's positions (900 MHz: 400-1000 m, source
@@ -268,7 +209,7 @@ def test_circular_window_is_eh11_dominated(frequency_hz):
     the fit are right, so the gap of the GO sum is the solver's. TE01 (0.85 x the EH11
     rate for eps_r 5) is excited about 30 dB below EH11 there."""
     f = frequency_hz
-    tun, tx, rx, x = _circular_case(f)
+    tun, tx, rx, x = circular_case(f)
     zc = tun.profile.axis_height
     a_m = tun.profile.radius
     eta = ROCK.eta(f)
@@ -295,7 +236,7 @@ def test_circular_window_is_eh11_dominated(frequency_hz):
                    "sub-wavelength focus (validation/README.md, tunnel_caustics.py)")
 def test_circular_tunnel_marcatili_schmeltzer(frequency_hz):
     f = frequency_hz
-    tun, tx, rx, x = _circular_case(f)
+    tun, tx, rx, x = circular_case(f)
     fits, _ = _fits(tun, tx, rx, x, f, 250_000, 14)
     ref = 100 * marcatili_db_per_m(f, tun.profile.radius, ROCK.eta(f))
     for pol in ("V", "H"):

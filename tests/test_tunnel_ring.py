@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import raypath.simulator.tunnel.results as tunnel_paths
 from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial
 from raypath.physics.multilayer import fresnel_coefficients
-from raypath.simulator.tunnel.solver import TunnelSolver
+import raypath.simulator.tunnel.results as tunnel_paths
 from raypath.simulator.tunnel.ring import bessel_pair, ring_families, ring_field, trace_rings
-from tests.tunnel_reference import fit_db_per_100m, l0_mode_sum
+from raypath.simulator.tunnel.solver import TunnelSolver
 from raypath.visibility.tunnel_geometry import CircularProfile, StraightSection, build_tunnel
+from references.tunnel_modes import fit_db_per_100m, l0_mode_sum
 
 ROCK = ConstantMaterial(name="rock", relative_permittivity=5.0, conductivity_s_per_m=0.01)
 AXIS = np.array([1.0, 0.0, 0.0])
@@ -59,7 +59,7 @@ def test_bessel_pair_is_the_ring_integral_of_its_go_pair(zeta):
 
 def _family_fields(paths, f, n_azimuth=32, polarization=0):
     fams = ring_families(paths)
-    rays = trace_rings(paths.tunnel, paths.tx, fams["axis"], paths.receivers[fams["rx"]],
+    rays = trace_rings(paths.tunnel, paths.transmitters[0], fams["axis"], paths.receivers[fams["rx"]],
                        fams["seqs"], fams["orders"], fams["theta0"], n_azimuth)
     assert rays["ok"].all()
     u = ring_field(paths.tunnel, rays, fams["rx"].size, n_azimuth, f)[:, polarization,
@@ -89,7 +89,7 @@ def test_ring_of_an_axial_source_is_the_bessel_form(te_walls, delta):
     b = a * np.sqrt(np.maximum(np.abs(p.tube_det), lam * p.length_m) / np.abs(p.tube_det)) \
         * np.exp(-0.5j * np.pi * p.caustics)
     for o in (1, 2, 3):
-        idx = np.flatnonzero(p.order == o)
+        idx = np.flatnonzero(p.num_interactions == o)
         assert idx.size == 2
         near, far = idx[np.argsort(p.caustics[idx])]
         assert p.caustics[far] == p.caustics[near] + 1

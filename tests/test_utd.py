@@ -6,14 +6,13 @@ References used here, all independent of the module under test:
   integrals, not the Faddeeva function) and for the textbook coefficient of
   Kouyoumjian-Pathak away from the boundaries;
 - Sommerfeld's exact half-plane solution and the wedge eigenfunction series
-  (validation/utd_exact.py), themselves cross-checked below (n = 2 series vs
+  (references/wedge_exact.py), themselves cross-checked below (n = 2 series vs
   Sommerfeld, n = 1 series vs geometrical optics, Helmholtz residual, boundary
   conditions, outgoing radiation).
 """
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 
@@ -28,9 +27,7 @@ if str(ROOT) not in sys.path:
 from raypath.physics import utd  # noqa: E402
 from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial, get_material  # noqa: E402
 
-_spec = importlib.util.spec_from_file_location("utd_exact", ROOT / "validation" / "utd_exact.py")
-exact = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(exact)
+from references import wedge_exact as exact  # noqa: E402
 
 K = 2.0 * np.pi  # wavelength 1 m
 POLS = ("soft", "hard")

@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 from raypath.cli.app import app
 from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.io.visibility_cache import cached_graph, graph_key, load_graph, save_graph
-from tests.helpers import box, scene_of
 from raypath.visibility.graph import GraphOptions, build_graph
+from tests.helpers import box, scene_of
 
 runner = CliRunner()
 

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from raypath.simulator.scene.shapes import quad_mesh
-from tests.helpers import box, scene_of
-from tests.visibility_scenes import (closed_slit, crossing_planes, nearly_coplanar, numpy_caster,
-                                     slit, wall_with_window)
 from raypath.visibility.exact import (ExactOptions, Halfspace, Status, VisibilityScene,
                                       pair_visibility, point_visibility)
+from references.visibility_scenes import (closed_slit, crossing_planes, nearly_coplanar,
+                                          numpy_caster, slit, wall_with_window)
+from tests.helpers import box, scene_of
 
 
 def _free(scene, seg, fa=-1, fb=-1):
@@ -199,7 +199,7 @@ def test_thin_cone_regression_corridor_sees_the_wall_end_in_a_notch():
     face of a corridor wall; the two touch along a line, so the vertex-line cone is
     thin. A split that trusted distance-thresholded facet incidences lost part of
     the cell and 'proved' this pair invisible."""
-    from tests.visibility_scenes import office_floor
+    from references.visibility_scenes import office_floor
 
     scene = office_floor()
     vs = VisibilityScene(scene)

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.visibility_scenes import (boxes_in_room, check_witnesses, closed_slit, crossing_planes,
-                                     missed_visible_pairs, nearly_coplanar, occluder_cluster,
-                                     office_floor, random_triangles, slit, wall_with_window)
 from raypath.visibility.exact import VisibilityScene
 from raypath.visibility.graph import GraphOptions, build_graph, visible_from_point
+from references.visibility_scenes import (boxes_in_room, check_witnesses, closed_slit,
+                                          crossing_planes, missed_visible_pairs, nearly_coplanar,
+                                          occluder_cluster, office_floor, random_triangles, slit,
+                                          wall_with_window)
 
 SCENES = {
     "boxes_in_room": boxes_in_room,

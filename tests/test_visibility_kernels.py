@@ -8,9 +8,9 @@ import importlib.util
 import numpy as np
 import pytest
 
-from tests.visibility_scenes import boxes_in_room, occluder_cluster
 from raypath.visibility import compiled, kernels
 from raypath.visibility.graph import build_graph
+from references.visibility_scenes import boxes_in_room, occluder_cluster
 
 needs_numba = pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba not installed")
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.visibility_scenes import boxes_in_room, check_witnesses, wall_with_window
 from raypath.visibility.graph import build_graph
 from raypath.visibility.oracle import miss_rate, oracle_graph
+from references.visibility_scenes import boxes_in_room, check_witnesses, wall_with_window
 
 
 def _keys(g, witnessed_only=False):

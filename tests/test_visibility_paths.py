@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.paths.graph_pruning import GraphPruned
 from raypath.simulator.paths.solver import graph_path_solver
-from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.paths.solver import PathSolver
-from tests.visibility_scenes import boxes_in_room
 from raypath.visibility.graph import build_graph
+from references.visibility_scenes import boxes_in_room
 
 F = 3.5e9
 

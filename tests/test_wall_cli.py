@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from raypath.cli.app import app
 from raypath.physics.materials import LayerStack, get_material
 from raypath.physics.multilayer import stack_coefficients
-from raypath.cli.app import app
 
 runner = CliRunner()
 WALL = ["--layer", "itu_plasterboard:0.013", "--layer", "itu_brick:0.1",

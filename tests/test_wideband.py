@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from raypath.physics.signals import frequency_grid, time_channel_taps, window
-from raypath.simulator.wideband import channel as wb
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.wideband import channel as wb
 
 C = 299792458.0
 EPS0 = 8.8541878128e-12
@@ -210,7 +210,8 @@ def test_wideband_equals_the_narrowband_stage_at_each_frequency_with_diffraction
     Sionna's wedge scene), with antennas: H at each frequency is the sum of the
     one-frequency PathSet's a exp(-j 2 pi f tau)."""
     from raypath.physics.antennas import Antenna
-    from raypath.simulator.paths.solver import Receivers, Transmitter, evaluate
+    from raypath.simulator.scene.devices import Receivers, Transmitter
+    from raypath.simulator.paths.solver import evaluate
 
     scene = load_scene("sionna:simple_wedge")
     solver = PathSolver(1, 0, max_num_diffractions=1)

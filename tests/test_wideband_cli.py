@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from raypath.simulator.wideband import channel as wb
 from raypath.cli.app import app
 from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.wideband import channel as wb
 
 runner = CliRunner()
 CIR = ["cir", "sionna:floor_wall", "--tx", "-1,0.2,1.5", "--rx", "1.5,-0.3,1",

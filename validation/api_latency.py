@@ -19,7 +19,7 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.api_server import Server  # noqa: E402
+from references.api_server import Server  # noqa: E402
 
 PATHS = {"scene": "street_canyon", "tx": [-60.0, 0.0, 8.0],
          "receivers": [[40.0, 2.0, 1.5], [-20.0, -3.0, 1.5]], "frequency_hz": 3.5e9,

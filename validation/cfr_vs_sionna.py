@@ -41,11 +41,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from raypath.simulator.wideband import channel as wideband  # noqa: E402
 from raypath.simulator.io.scenes import load_scene  # noqa: E402
 from raypath.simulator.paths.solver import PathSolver  # noqa: E402
 from raypath.simulator.sionna_bridge import (flatten, import_sionna_rt, match, run_path_solver,
                                              set_devices, sionna_scene)
+from raypath.simulator.wideband import channel as wideband  # noqa: E402
 
 F_CENTRE = 3.5e9
 BANDWIDTH = 100e6

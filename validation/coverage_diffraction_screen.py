@@ -21,10 +21,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from raypath.simulator.coverage import solver as coverage
-from raypath.simulator.paths import diffraction  # noqa: E402
-from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.coverage.grid import plane_grid  # noqa: E402
+from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.io.scenes import load_scene  # noqa: E402
+from raypath.simulator.paths import diffraction  # noqa: E402
 
 SETTINGS = {
     "D only (first order from tx)": dict(max_num_reflections=0, max_num_diffractions=1,
@@ -46,14 +46,14 @@ def main(cell: float = 4.0) -> None:
           f"{'ratio':>7}  identical")
     for name, opts in SETTINGS.items():
         solver = CoverageSolver(mask_buildings=False, diffraction_model="sionna", **opts)
-        solver(scene, tx, 3.5e9, grid)                      # build the tree (warm below)
+        solver(scene, tx, grid, 3.5e9)                      # build the tree (warm below)
         t0 = time.perf_counter()
-        with_screen = solver(scene, tx, 3.5e9, grid)
+        with_screen = solver(scene, tx, grid, 3.5e9)
         t_with = time.perf_counter() - t0
         coverage.diffraction.solve_candidates = partial(original, screen=False)
         try:
             t0 = time.perf_counter()
-            without = solver(scene, tx, 3.5e9, grid)
+            without = solver(scene, tx, grid, 3.5e9)
             t_without = time.perf_counter() - t0
         finally:
             coverage.diffraction.solve_candidates = original

@@ -59,9 +59,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
 
+from raypath.simulator.coverage.grid import plane_grid  # noqa: E402
 from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.coverage.tree import clear_path_trees
-from raypath.simulator.coverage.grid import plane_grid  # noqa: E402
 from raypath.simulator.io.scenes import load_scene  # noqa: E402
 
 ETOILE = {"tx": [-160.0, 70.0, 20.0], "center": [-150.0, 50.0, 1.5], "size": [300.0, 300.0],
@@ -84,14 +84,14 @@ def main(sionna: bool = False) -> dict:
 
     clear_path_trees()
     t0 = time.perf_counter()
-    first = solver(1)(scene, [ETOILE["tx"]], FREQUENCY, grid)
+    first = solver(1)(scene, [ETOILE["tx"]], grid, FREQUENCY)
     first_s = time.perf_counter() - t0
     print(f"first call {first_s:.1f} s  timings {first.metadata['timings']}", flush=True)
     row = {"grid": list(grid.shape), "candidates": first.metadata["candidates_per_transmitter"],
            "tree_s": first.metadata["timings"]["tree_s"], "first_call_s": first_s}
     for workers in (1, 2):
         t0 = time.perf_counter()
-        again = solver(workers)(scene, [ETOILE["tx"]], FREQUENCY, grid)
+        again = solver(workers)(scene, [ETOILE["tx"]], grid, FREQUENCY)
         st = again.metadata["stats"]
         row[f"tree_reused_{workers}w"] = {
             "seconds": time.perf_counter() - t0, "lit_regions_s": st.get("lit_regions_s"),

@@ -122,7 +122,7 @@ def raypath_map(scene, grid, mode: str, k: int, keep_tree: bool, depth: int = DE
     solver = CoverageSolver(max_num_reflections=depth, sub_samples=k, cell_average=mode,
                             mask_buildings=False, workers=workers)
     t0 = time.perf_counter()
-    cmap = solver(scene, [TX], FREQUENCY, grid)
+    cmap = solver(scene, [TX], grid, FREQUENCY)
     seconds = time.perf_counter() - t0
     lin = np.where(np.isfinite(cmap.path_gain_db[0]), 10 ** (cmap.path_gain_db[0] / 10), 0.0)
     return lin, seconds, cmap
@@ -255,11 +255,11 @@ def scaling_child(mode: str, k: int, cells: int, depth: int) -> None:
     solver = CoverageSolver(max_num_reflections=depth, sub_samples=k, cell_average=mode,
                             mask_buildings=False)
     small = plane_grid([-10, -10, 10, 10], cz, 5.0)
-    solver(scene, [TX], FREQUENCY, small)          # BVH, graph, path tree loaded
+    solver(scene, [TX], small, FREQUENCY)          # BVH, graph, path tree loaded
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     tracemalloc.start()
     t0 = time.perf_counter()
-    cmap = solver(scene, [TX], FREQUENCY, grid)
+    cmap = solver(scene, [TX], grid, FREQUENCY)
     seconds = time.perf_counter() - t0
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()

@@ -46,8 +46,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
 
-from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.coverage.grid import plane_grid  # noqa: E402
+from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.io.scenes import load_scene  # noqa: E402
 
 SETUPS = {
@@ -116,7 +116,7 @@ def _raypath_map(scene, setup, grid, depth, mode, k, diffraction, lit_region, mo
     for solver in solvers:
         clear_path_trees()          # a new transmitter: the tree is part of the time
         t0 = time.perf_counter()
-        cmap = solver(scene, [setup["tx"]], FREQUENCY, grid)
+        cmap = solver(scene, [setup["tx"]], grid, FREQUENCY)
         seconds += time.perf_counter() - t0
         lin = lin + np.where(np.isfinite(cmap.path_gain_db[0]),
                              10 ** (cmap.path_gain_db[0] / 10), 0.0)

@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from timing import best_of  # noqa: E402
 
 from raypath.simulator.io.scenes import load_scene  # noqa: E402
-from raypath.simulator.paths.solver import PathSolver  # noqa: E402
 from raypath.simulator.paths.field import evaluate  # noqa: E402
+from raypath.simulator.paths.solver import PathSolver  # noqa: E402
 
 TX = (-60.0, 0.0, 8.0)
 

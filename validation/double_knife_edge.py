@@ -17,8 +17,8 @@ definite quadratic form in ``(y1, y2)`` times ``-j``, so, measured from the unob
 are turned by ``-pi/4`` (``y - y* = h - y* + t exp(-j pi/4)``, ``t >= 0``; both edges
 must obstruct, ``h > y*``), where it decays like a
 Gaussian, and the integral is evaluated by Gauss-Legendre quadrature in ``t``
-(``fresnel_kirchhoff_double``). This is an independent numerical reference: it
-shares nothing with the UTD code.
+(``fresnel_kirchhoff_double`` of references/knife_edge.py). This is an independent
+numerical reference: it shares nothing with the UTD code.
 
 ``python validation/double_knife_edge.py`` prints, for two PEC screens of the
 two-screen test scene (``tests/test_paths_diffraction.py``), the solver's DD
@@ -38,40 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-
-def fresnel_kirchhoff_double(wavelength: float, d1: float, d2: float, d3: float, h1: float,
-                             h2: float, h_rx: float = 0.0, nodes: int = 160) -> complex:
-    """Field relative to free space behind two knife edges (paraxial Fresnel-Kirchhoff).
-
-    Distances ``d1, d2, d3`` [m] along the path (source to edge 1, edge 1 to edge 2,
-    edge 2 to observer), edge heights ``h1, h2`` [m] and observer height ``h_rx`` [m]
-    relative to the source; the screens occupy heights below their edges.
-    """
-    k = 2.0 * np.pi / wavelength
-    w = np.exp(-0.25j * np.pi)
-    # exponent -j k/2 [y1^2/d1 + (y2-y1)^2/d2 + (h_rx-y2)^2/d3] = -j ((y-y*)^T A (y-y*) + c)
-    a = 0.5 * k * np.array([[1 / d1 + 1 / d2, -1 / d2], [-1 / d2, 1 / d2 + 1 / d3]])
-    b = 0.5 * k * np.array([0.0, h_rx / d3])
-    y_star = np.linalg.solve(a, b)               # the unobstructed ray's heights at the edges
-    c = 0.5 * k * h_rx ** 2 / d3 - float(b @ y_star)
-    low = np.array([h1, h2]) - y_star
-    if np.any(low < 0):
-        raise ValueError("fresnel_kirchhoff_double: both edges must obstruct the direct ray "
-                         "(edge heights above the line of sight at each edge)")
-    lam_min = float(np.linalg.eigvalsh(a).min())
-    grad = np.abs(2.0 * (a @ low))
-    t_max = 12.0 / np.sqrt(lam_min) + np.sqrt(2.0) * float(grad.max()) / lam_min
-    x, wt = np.polynomial.legendre.leggauss(nodes)
-    t = 0.5 * t_max * (x + 1.0)
-    wt = 0.5 * t_max * wt
-    t1, t2 = np.meshgrid(t, t, indexing="ij")
-    u1, u2 = low[0] + w * t1, low[1] + w * t2
-    q = a[0, 0] * u1 ** 2 + 2 * a[0, 1] * u1 * u2 + a[1, 1] * u2 ** 2 + c
-    integral = np.sum(np.exp(-1j * q) * wt[:, None] * wt[None, :]) * w * w
-    total = d1 + d2 + d3
-    norm = 1j / wavelength * np.sqrt(total / (d1 * d2 * d3))   # kernels sqrt(j / (lambda d))
-    direct = np.exp(-0.5j * k * h_rx ** 2 / total)
-    return complex(norm * integral / direct)
+from references.knife_edge import fresnel_kirchhoff_double  # noqa: E402
 
 
 def nearly_in_line_sweep(pol: str, frequency_hz: float,
@@ -81,9 +48,9 @@ def nearly_in_line_sweep(pol: str, frequency_hz: float,
     height 0 100 m behind the second): DD, slope diffraction and the edge-2 path."""
     from raypath.physics.antennas import Antenna
     from raypath.physics.materials import SPEED_OF_LIGHT
-    from raypath.simulator.paths.geometry import Receivers, Transmitter
+    from raypath.simulator.scene.devices import Receivers, Transmitter
     from raypath.simulator.paths.solver import PathSolver
-    from tests.test_paths_diffraction import field, on_edges, two_screens
+    from references.diffraction_cases import field, on_edges, two_screens
 
     d, (h1, h2) = 100.0, (3.0, 2.0)
     scene, top = two_screens(d, (h1, h2))
@@ -105,7 +72,7 @@ def nearly_in_line_sweep(pol: str, frequency_hz: float,
 
 def main() -> int:
     from raypath.simulator.paths.field import evaluate  # noqa: F401  (import check)
-    from tests.test_paths_diffraction import two_screens_dd_sweep
+    from references.diffraction_cases import two_screens_dd_sweep
 
     for pol in ("H", "V"):
         rows = two_screens_dd_sweep(pol)

@@ -28,9 +28,9 @@ import numpy as np
 
 from raypath.physics.optics import Receiver
 from raypath.simulator.io.scenes import load_scene
+from raypath.simulator.optical.montecarlo import trace_emitter, trace_receiver
 from raypath.simulator.optical.quadrature import first_bounce_quadrature
 from raypath.simulator.optical.setup import make_grid, prepare, scene_devices
-from raypath.simulator.optical.montecarlo import trace_emitter, trace_receiver
 
 OUT = Path(__file__).resolve().parent / "out"
 K = 10

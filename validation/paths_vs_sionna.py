@@ -85,7 +85,7 @@ def fast_match(ours, theirs, tol: float) -> tuple[int, int]:
 def agreement() -> None:
     """Per-scene agreement table of tests/test_paths_sionna.py (depth 3, iso/V)."""
     from raypath.simulator.sionna_bridge import import_sionna_rt
-    from tests.test_paths_sionna import CASES, compare
+    from references.sionna_paths import CASES, compare
 
     rt = import_sionna_rt()
     print("| scene | transmission | raypath paths | Sionna paths | matched | only raypath "
@@ -107,7 +107,7 @@ def agreement() -> None:
 def _extras(scene, ours, theirs) -> str:
     """Paths raypath finds and Sionna does not, and how many pass the independent check."""
     from raypath.simulator.sionna_bridge import match
-    from tests.path_checks import check_geometry_independently
+    from references.path_checks import check_geometry_independently
 
     if ours.num_paths > 20_000:
         return f"{ours.num_paths - len(theirs.rx)} (not checked)"

@@ -1,7 +1,7 @@
 """Circular tunnel: why the exact-path GO sum misses the EH11 rate, and what caustic
 corrections do and do not fix.
 
-Cases of tests/test_tunnel_modal.py (``_circular_case``): straight circular tunnel,
+Cases of tests/test_tunnel_modal.py (``circular_case``): straight circular tunnel,
 eps_r 5, 0.01 S/m; 900 MHz: radius 2 m, source 0.18 m and receivers 0.11 m off the
 axis, 31 receivers at 400-1000 m; 2.4 GHz: the same scaled by 1/2 across (radius 1 m),
 31 receivers at 250-600 m. 30 reflections, 250 000 rays in a 14-degree cone. Compared
@@ -52,15 +52,15 @@ from scipy.special import airy
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import raypath.simulator.tunnel.results as tunnel_paths  # noqa: E402
 from raypath.physics.materials import SPEED_OF_LIGHT  # noqa: E402
 from raypath.physics.multilayer import fresnel_coefficients  # noqa: E402
-from raypath.simulator.tunnel.solver import TunnelSolver  # noqa: E402
 from raypath.simulator.tunnel.rays import trace_free, hammersley_directions  # noqa: E402
+import raypath.simulator.tunnel.results as tunnel_paths  # noqa: E402
 from raypath.simulator.tunnel.ring import bessel_pair, ring_field, ring_gain, trace_rings  # noqa: E402
-from tests.test_tunnel_modal import ROCK, _circular_case  # noqa: E402
-from tests.tunnel_reference import (_modal_factors, circular_mode_sum,  # noqa: E402
-                                    fit_db_per_100m, l0_mode_sum, marcatili_db_per_m)
+from raypath.simulator.tunnel.solver import TunnelSolver  # noqa: E402
+from references.tunnel_modes import ROCK, circular_case  # noqa: E402
+from references.tunnel_modes import (modal_factors, circular_mode_sum, fit_db_per_100m,
+                                     l0_mode_sum, marcatili_db_per_m)
 
 POLS = {"V": (0, np.array([0.0, 1.0])), "H": (1, np.array([1.0, 0.0]))}
 
@@ -70,8 +70,8 @@ def _caustic_pairs(p, closeness):
     partner of each path the one maximising ``closeness(i, j)``."""
     out = []
     for r in range(p.receivers.shape[0]):
-        for o in np.unique(p.order[p.rx == r]):
-            idx = np.flatnonzero((p.rx == r) & (p.order == o))
+        for o in np.unique(p.num_interactions[p.rx == r]):
+            idx = np.flatnonzero((p.rx == r) & (p.num_interactions == o))
             used: set[int] = set()
             for i in idx[np.argsort(p.caustics[idx], kind="stable")]:
                 if i in used:
@@ -144,7 +144,7 @@ def rdn_gains(p, tun, tx, rx, rays, f):
     for r in range(rx.shape[0]):
         for o in np.unique(order[rxi == r]):
             m = (rxi == r) & (order == o)
-            cand = np.flatnonzero((p.rx == r) & (p.order == o))
+            cand = np.flatnonzero((p.rx == r) & (p.num_interactions == o))
             if cand.size:
                 near = np.argmax(dirs[ray[m]] @ p.d_launch[cand].T, axis=1)
                 np.add.at(count, cand[near], 1)
@@ -207,7 +207,7 @@ def scalar_diagnostic(f, orders=40, n_azimuth=32):
     1..``orders`` plus line of sight, with TE-only, TM-only and true walls, against the
     l = 0 mode sums with the matching wall factor. Rows (walls, ring fit, mode fit,
     mean and max abs level difference)."""
-    tun, tx, rx, x = _circular_case(f)
+    tun, tx, rx, x = circular_case(f)
     a = tun.profile.radius
     zc = tun.profile.axis_height
     tx = np.array([tx[0], 0.0, zc])
@@ -220,7 +220,7 @@ def scalar_diagnostic(f, orders=40, n_azimuth=32):
     rays = trace_rings(tun, tx, np.array([1.0, 0, 0]), rx[frx], seqs, ford, th0, n_azimuth)
     lam = SPEED_OF_LIGHT / f
     k = 2 * np.pi / lam
-    nu_eh, nu_te, nu_tm = _modal_factors(ROCK.eta(f))
+    nu_eh, nu_te, nu_tm = modal_factors(ROCK.eta(f))
     rows = []
     for walls, nu in (("TE", nu_te), ("TM", nu_tm), ("true", nu_eh)):
         with _ScalarWalls(walls.lower()):
@@ -243,7 +243,7 @@ def _row(x, g, mode):
 
 def main() -> None:
     for f in (9e8, 2.4e9):
-        tun, tx, rx, x = _circular_case(f)
+        tun, tx, rx, x = circular_case(f)
         a = tun.profile.radius
         zc = tun.profile.axis_height
         t0 = time.perf_counter()

@@ -30,11 +30,10 @@ sys.path.insert(0, str(ROOT))
 
 from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial, get_material  # noqa: E402
 from raypath.simulator.tunnel.solver import TunnelSolver  # noqa: E402
-from tests.test_tunnel_modal import bend_loss_factor, gallery_db_per_m  # noqa: E402
-from tests.tunnel_reference import (emslie_db_per_m, fit_db_per_100m,  # noqa: E402
-                                    marcatili_db_per_m)
 from raypath.visibility.tunnel_geometry import (CircularProfile, CurvedSection,
                                                 RectangularProfile, StraightSection, build_tunnel)
+from references.tunnel_modes import bend_loss_factor, gallery_db_per_m  # noqa: E402
+from references.tunnel_modes import emslie_db_per_m, fit_db_per_100m, marcatili_db_per_m
 
 ROCK = ConstantMaterial(name="rock", relative_permittivity=5.0, conductivity_s_per_m=0.01)
 CONCRETE = get_material("itu_concrete")

@@ -24,8 +24,8 @@ sys.path.insert(0, str(ROOT))
 
 from raypath.physics.materials import get_material  # noqa: E402
 from raypath.simulator.tunnel.solver import TunnelSolver  # noqa: E402
-from tests.tunnel_reference import image_coefficients, image_paths  # noqa: E402
 from raypath.visibility.tunnel_geometry import RectangularProfile, StraightSection, build_tunnel  # noqa: E402
+from references.tunnel_modes import image_coefficients, image_paths  # noqa: E402
 
 F = 2.4e9
 K = 10

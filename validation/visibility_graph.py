@@ -29,17 +29,17 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # for tests.visibility_scenes
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # for references.visibility_scenes
 
-from raypath.simulator.paths.candidates import BeamPruned, FaceGeometry
 from raypath.simulator.errors import RaypathError
-from raypath.simulator.paths.graph_pruning import GraphPruned
-from raypath.simulator.paths.solver import graph_path_solver
 from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.io.visibility_cache import save_graph
+from raypath.simulator.paths.candidates import BeamPruned, FaceGeometry
+from raypath.simulator.paths.graph_pruning import GraphPruned
+from raypath.simulator.paths.solver import graph_path_solver
 from raypath.simulator.paths.solver import PathSolver
-from tests.visibility_scenes import check_witnesses, missed_visible_pairs, office_floor
 from raypath.visibility.graph import GraphOptions, build_graph
+from references.visibility_scenes import check_witnesses, missed_visible_pairs, office_floor
 
 OUT_DIR = Path(__file__).parent / "out"
 CHECK = "--check" in sys.argv

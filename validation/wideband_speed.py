@@ -31,9 +31,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from raypath.simulator.wideband import channel as wideband  # noqa: E402
 from raypath.simulator.io.scenes import load_scene  # noqa: E402
 from raypath.simulator.paths.solver import PathSolver  # noqa: E402
+from raypath.simulator.wideband import channel as wideband  # noqa: E402
 from validation.paths_vs_sionna import street_receivers  # noqa: E402
 from validation.timing import best_of  # noqa: E402
 

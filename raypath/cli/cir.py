@@ -127,7 +127,7 @@ def cir(
 
     from raypath.simulator.wideband import channel as wideband
     from raypath.simulator.io.wideband_io import antenna_from_spec, write_cir
-    from raypath.simulator.paths.geometry import Receivers, Transmitter
+    from raypath.simulator.scene.devices import Receivers, Transmitter
 
     with user_errors():
         freqs = parse_band(band, points)

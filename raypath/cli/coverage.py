@@ -67,7 +67,7 @@ def coverage(
                                 diffraction_lit_region=lit_region,
                                 diffraction_model=diffraction_model)
         with progress_bar(f"coverage of {loaded.name}") as bar:
-            cmap = solver(loaded, transmitters, frequency, grid,
+            cmap = solver(loaded, transmitters, grid, frequency,
                           progress=(lambda f: bar("solving", f)) if bar else None)
         files = write_coverage(cmap, out, loaded)
     s = summary(cmap)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import typer
+
+from raypath.cli.common import err_console
 
 
 def serve(host: str = typer.Option("127.0.0.1", help="Address to listen on."),
@@ -14,6 +17,11 @@ def serve(host: str = typer.Option("127.0.0.1", help="Address to listen on."),
           workers: int = typer.Option(None, help="Jobs run at once (default RAYPATH_WORKERS or 1).")
           ) -> None:
     """Serve the raypath HTTP API (see README: endpoints, limits and their variables)."""
+    missing = [m for m in ("fastapi", "uvicorn", "pydantic") if importlib.util.find_spec(m) is None]
+    if missing:
+        err_console.print(f"[bold red]error:[/] raypath serve needs {', '.join(missing)}: "
+                          "pip install 'raypath[api]'", highlight=False)
+        raise typer.Exit(code=2)
     import uvicorn
 
     from raypath.api.app import create_app

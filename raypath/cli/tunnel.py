@@ -144,7 +144,7 @@ def tunnel(
         solver = TunnelSolver(max_reflections=max_reflections, rays=rays,
                               cone_half_angle_deg=cone, min_power_db=min_power_db)
         with progress_bar(f"tunnel {info['name']}") as progress:
-            result = solver(tun, tx_p, rxs, threshold_frequency_hz=frequency,
+            result = solver(tun, tx_p, rxs, frequency_hz=frequency,
                             progress=progress)
         try:
             files = write_tunnel_results(out, result, frequency, pol, k_rx,

@@ -34,9 +34,9 @@ import time
 import numpy as np
 import numpy.typing as npt
 
-from raypath.simulator.paths.candidates import plane_crossing
 from raypath.simulator.coverage.evaluation import field_at, keyed_geometry
 from raypath.simulator.coverage.lit_regions import LitCells, Pieces, lit_polygons, rasterise
+from raypath.simulator.paths.candidates import plane_crossing
 from raypath.simulator.tasks import SHARED, chunks, merge_stats, run_tasks
 
 FloatArray = npt.NDArray[np.float64]

@@ -12,12 +12,13 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from raypath.simulator.coverage.tree import PathTree
 from raypath.simulator.paths import diffraction
 from raypath.simulator.paths.field import path_response
-from raypath.simulator.paths.geometry import PathGeometry, Receivers, Transmitter
+from raypath.simulator.paths.geometry import PathGeometry
 from raypath.simulator.paths.image_method import solve_candidates, solve_pairs
+from raypath.simulator.scene.devices import Receivers, Transmitter
 from raypath.simulator.tiling import receiver_tiles
-from raypath.simulator.coverage.tree import PathTree
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -92,7 +93,7 @@ def keyed_geometry(tx, pts, parts, stats) -> tuple[PathGeometry, IntArray]:
     else:
         r = n = key = np.zeros(0, np.int64)
         f, t, v = np.zeros((0, 0), np.int64), np.zeros((0, 0), np.uint8), np.zeros((0, 0, 3))
-    geom = PathGeometry(transmitter=tx, receivers=pts, rx=r, num_interactions=n,
+    geom = PathGeometry(transmitters=tx, receivers=pts, rx=r, num_interactions=n,
                         types=t.astype(np.uint8), primitives=f.astype(np.int64), vertices=v,
                         stats=stats)
     return geom, key

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from raypath.simulator.coverage.grid import Grid
+from raypath.simulator.io import coverage_io
+from raypath.simulator.io.files import json_compatible, write_atomic
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -36,6 +39,8 @@ class CoverageMap:
     best_server : grid.shape int64, index of the strongest transmitter (-1: none).
     sinr_db : grid.shape float64, best server against the others plus noise [dB].
     metadata : dict (orders, mechanisms, timings, warnings).
+    receivers : (num_cells, 3) float64
+        The receiver points [m] (cell centres, row by row), a property of ``grid``.
     """
 
     grid: Grid
@@ -50,3 +55,41 @@ class CoverageMap:
     best_server: npt.NDArray[np.int64]
     sinr_db: FloatArray
     metadata: dict[str, Any]
+
+    @property
+    def receivers(self) -> FloatArray:
+        """Receiver points (num_cells, 3) [m]: the grid's cell centres, row by row."""
+        return self.grid.points
+
+    def to_dict(self) -> dict:
+        """The whole map as strict-JSON data: grid, transmitters, per-transmitter layers,
+        best server and SINR (``-inf`` gains and absent SINR values become ``null``)."""
+        g = self.grid
+        return json_compatible({
+            "frequency_hz": self.frequency_hz, "transmitters": self.transmitters,
+            "grid": {"shape": list(g.shape), "x_m": g.x, "y_m": g.y, "height_m": g.height_m,
+                     "cell_m": g.cell_m, "points_m": None if len(g.x) else g.points},
+            "path_gain_db": self.path_gain_db, "rx_power_dbm": self.rx_power_dbm,
+            "num_paths": self.num_paths, "strongest": self.strongest,
+            "path_types": list(self.path_types), "mask": self.mask,
+            "best_server": self.best_server, "sinr_db": self.sinr_db,
+            "metadata": self.metadata})
+
+    def save(self, path: str | Path, scene=None) -> Path:
+        """Write the map: ``.npz`` (every layer, :func:`raypath.simulator.io.coverage_io.
+        coverage_npz_bytes`), ``.png`` (the picture; ``scene`` adds building outlines),
+        ``.json`` (:meth:`to_dict`), or, for a path without one of these suffixes, a folder
+        with coverage.npz, coverage.png and summary.json (as ``raypath coverage --out``).
+        Returns the path written."""
+        path = Path(path)
+        suffix = path.suffix.lower()
+        if suffix == ".npz":
+            write_atomic(path, coverage_io.coverage_npz_bytes(self))
+        elif suffix == ".png":
+            write_atomic(path, coverage_io.coverage_png_bytes(self, scene))
+        elif suffix == ".json":
+            write_atomic(path, coverage_io.json_bytes(self.to_dict()))
+        else:
+            path.mkdir(parents=True, exist_ok=True)
+            coverage_io.write_coverage(self, path, scene)
+        return path

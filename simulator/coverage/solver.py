@@ -1,6 +1,6 @@
 """Coverage maps: deterministic path gain over receiver grids, with no Monte-Carlo noise.
 
-``CoverageSolver(...)(scene, transmitters, frequency_hz, grid) -> CoverageMap``.
+``CoverageSolver(...)(scene, transmitters, grid, frequency_hz) -> CoverageMap``.
 
 Every grid point is a receiver of the deterministic path solver
 (:class:`raypath.simulator.paths.solver.PathSolver`): each candidate face sequence is solved for
@@ -52,16 +52,16 @@ from typing import Any, Callable, Literal
 import numpy as np
 import numpy.typing as npt
 
+from raypath.simulator.coverage import area as coverage_area
+from raypath.simulator.coverage.grid import Grid, inside_closed_bodies, point_grid
+from raypath.simulator.coverage.result import CoverageMap
+from raypath.simulator.coverage.tasks import PAIR_CHUNK, pairs_task, points_task
+from raypath.simulator.coverage.tree import PathTree, path_tree, resolve_pruning
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.interactions import INTERACTION_LETTERS
 from raypath.simulator.paths.pruning import get_generator
 from raypath.simulator.paths.solver import PathSolver
 from raypath.simulator.tasks import SHARED, chunks, merge_stats, run_tasks
-from raypath.simulator.coverage import area as coverage_area
-from raypath.simulator.coverage.grid import Grid, inside_closed_bodies
-from raypath.simulator.coverage.result import CoverageMap
-from raypath.simulator.coverage.tree import PathTree, path_tree, resolve_pruning
-from raypath.simulator.coverage.tasks import PAIR_CHUNK, pairs_task, points_task
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -184,8 +184,30 @@ class CoverageSolver:
                 "coherent": self.coherent, "tile_size": self.tile_size,
                 "tx_power_dbm": self.tx_power_dbm, "noise_dbm": self.noise_dbm}
 
-    def __call__(self, scene, transmitters: npt.ArrayLike, frequency_hz: float, grid: Grid,
-                 progress: Callable[[float], None] | None = None) -> CoverageMap:
+    def __call__(self, scene, transmitters: npt.ArrayLike, grid: Grid | npt.ArrayLike,
+                 frequency_hz: float, progress: Callable[[float], None] | None = None
+                 ) -> CoverageMap:
+        """The coverage map of ``transmitters`` over ``grid`` at ``frequency_hz``.
+
+        Parameters
+        ----------
+        scene : Scene
+            From :func:`raypath.load_scene`.
+        transmitters : (n_tx, 3) or (3,) float
+            Transmitter positions [m]; one layer each, plus best server and SINR.
+        grid : Grid or (n, 3) float
+            A :func:`plane_grid` (cells of a horizontal plane) or :func:`point_grid`;
+            an array of points [m] is taken as a point grid.
+        frequency_hz : float
+            Carrier frequency [Hz].
+        progress : callable, optional
+            ``progress(fraction)`` as tiles complete.
+        """
+        if not isinstance(grid, Grid):
+            if isinstance(frequency_hz, Grid) or np.ndim(grid) == 0:
+                raise RaypathError("CoverageSolver is called as solver(scene, transmitters, "
+                                   "grid, frequency_hz): the grid comes before the frequency")
+            grid = point_grid(grid)
         t0 = time.perf_counter()
         txs = np.asarray(transmitters, dtype=np.float64).reshape(-1, 3)
         if not len(txs) or not np.all(np.isfinite(txs)):

@@ -12,9 +12,9 @@ import numpy as np
 import numpy.typing as npt
 
 from raypath.physics.materials import SPEED_OF_LIGHT
+from raypath.simulator.coverage.evaluation import field_at, solve_keyed_pairs, trace_points
 from raypath.simulator.paths.geometry import PathGeometry
 from raypath.simulator.tasks import SHARED
-from raypath.simulator.coverage.evaluation import field_at, solve_keyed_pairs, trace_points
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -75,7 +75,7 @@ def pairs_task(bounds: tuple[int, int]) -> tuple:
     first = order[np.concatenate([[0], np.cumsum(count)[:-1]])]
     every = np.isin(uniq, (pair_key[pair_every] + 1) * n_u + cinv.reshape(-1)[pair_every])
     paths = np.concatenate([first[~every], np.flatnonzero(every[inv])])
-    rep = PathGeometry(transmitter=geom.transmitter, receivers=pts, rx=geom.rx[paths],
+    rep = PathGeometry(transmitters=geom.transmitters, receivers=pts, rx=geom.rx[paths],
                        num_interactions=geom.num_interactions[paths], types=geom.types[paths],
                        primitives=geom.primitives[paths], vertices=geom.vertices[paths],
                        stats=stats)

@@ -15,12 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from raypath.simulator.io.files import json_compatible
+from raypath.simulator.io.visibility_cache import cache_dir, graph_key
 from raypath.simulator.paths import diffraction
 from raypath.simulator.paths.candidates import BeamPruned, FaceGeometry, candidate_images
 from raypath.simulator.paths.pruning import get_generator
 from raypath.simulator.paths.solver import PathSolver
-from raypath.simulator.io.files import json_compatible
-from raypath.simulator.io.visibility_cache import cache_dir, graph_key
 from raypath.visibility.exact import VisibilityScene
 from raypath.visibility.graph import GraphOptions, visible_from_point
 

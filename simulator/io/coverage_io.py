@@ -6,11 +6,14 @@ from __future__ import annotations
 import io
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from raypath.simulator.coverage.result import CoverageMap
-from raypath.simulator.io.files import json_compatible, write_atomic
+from raypath.simulator.io.files import json_bytes, json_compatible, write_atomic
+
+if TYPE_CHECKING:
+    from raypath.simulator.coverage.result import CoverageMap
 
 
 def coverage_npz_bytes(cmap: CoverageMap) -> bytes:
@@ -112,5 +115,5 @@ def write_coverage(cmap: CoverageMap, out_dir: Path, scene=None) -> dict[str, Pa
              "json": out_dir / "summary.json"}
     write_atomic(files["npz"], coverage_npz_bytes(cmap))
     write_atomic(files["png"], coverage_png_bytes(cmap, scene))
-    write_atomic(files["json"], json.dumps(summary(cmap), indent=2, allow_nan=False).encode())
+    write_atomic(files["json"], json_bytes(summary(cmap)))
     return files

@@ -44,3 +44,10 @@ def json_compatible(obj):
     if obj is None or isinstance(obj, (bool, int, float, str)):
         return obj
     return str(obj)
+
+
+def json_bytes(data) -> bytes:
+    """Strict JSON (indented, UTF-8) of ``data`` (made JSON-compatible first)."""
+    import json
+
+    return json.dumps(json_compatible(data), indent=2, allow_nan=False).encode()

@@ -12,13 +12,15 @@ import io
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.io.files import json_compatible, write_atomic
-from raypath.simulator.optical.response import ImpulseResponse
+
+if TYPE_CHECKING:
+    from raypath.simulator.optical.response import ImpulseResponse
 
 
 class PulseFileError(RaypathError, ValueError):
@@ -28,7 +30,7 @@ class PulseFileError(RaypathError, ValueError):
 def pair_summary(res: ImpulseResponse, i: int, j: int) -> dict[str, Any]:
     """The per-pair quantities of summary.json for source i and receiver j."""
     return {
-        "source": res.sources[i], "receiver": res.receivers[j],
+        "source": res.transmitter_names[i], "receiver": res.receiver_names[j],
         "power_by_order_w": res.power_w[i, j].tolist(),
         "stderr_by_order_w": res.power_stderr_w[i, j].tolist(),
         "total_power_w": float(res.power_w[i, j].sum()),
@@ -49,15 +51,15 @@ def summary(res: ImpulseResponse, extra: dict[str, Any] | None = None) -> dict[s
     source for the emitter method, per receiver for the receiver method),
     ``seconds``, plus totals, DC gains, ``segments`` and ``segments_per_second``.
     """
-    pairs = [pair_summary(res, i, j) for i in range(len(res.sources))
-             for j in range(len(res.receivers))]
+    pairs = [pair_summary(res, i, j) for i in range(len(res.transmitter_names))
+             for j in range(len(res.receiver_names))]
     out: dict[str, Any] = dict(pairs[0])
     out.update({
         "method": res.method, "bounces": res.bounces, "bin_width_s": res.grid.bin_width_s,
         "n_bins": res.grid.n_bins, "t_max_s": res.grid.t_max_s, "paths": res.paths,
         "seconds": res.seconds, "segments": res.segments,
         "segments_per_second": res.segments / res.seconds if res.seconds > 0 else None,
-        "sources": list(res.sources), "receivers": list(res.receivers),
+        "sources": list(res.transmitter_names), "receivers": list(res.receiver_names),
         "pairs": pairs, "warnings": list(res.warnings),
         "units": {"h": "1/s per W of source power", "power": "W", "time": "s"},
     })
@@ -76,8 +78,8 @@ def h_csv_text(res: ImpulseResponse) -> str:
     lines = [",".join(head)]
     t0 = res.grid.edges_s[:-1]
     tc = res.grid.centres_s
-    for i, s in enumerate(res.sources):
-        for j, r in enumerate(res.receivers):
+    for i, s in enumerate(res.transmitter_names):
+        for j, r in enumerate(res.receiver_names):
             cols = np.column_stack([t0, tc, res.h[i, j].T, res.h_total[i, j],
                                     res.h_total_stderr[i, j]])
             for row in cols:
@@ -95,7 +97,7 @@ def h_npz_bytes(res: ImpulseResponse) -> bytes:
         h_total=res.h_total, h_total_stderr=res.h_total_stderr, power_w=res.power_w,
         power_stderr_w=res.power_stderr_w, total_stderr_w=res.total_stderr_w,
         mean_delay_s=res.mean_delay_s, rms_delay_spread_s=res.rms_delay_spread_s,
-        sources=np.array(res.sources, dtype=str), receivers=np.array(res.receivers, dtype=str),
+        sources=np.array(res.transmitter_names, dtype=str), receivers=np.array(res.receiver_names, dtype=str),
         method=res.method, bin_width_s=res.grid.bin_width_s)
     return buf.getvalue()
 
@@ -121,7 +123,7 @@ def plot_png_bytes(res: ImpulseResponse, title: str = "", max_orders: int = 6) -
         ax.axvline(t_los, color="grey", ls=":", label=f"LOS ({res.power_w[0, 0, 0]:.3g} W)")
     ax.set_xlabel("t [ns]")
     ax.set_ylabel("h(t) [1/s]")
-    ax.set_title(title or f"{res.sources[0]} -> {res.receivers[0]} ({res.method} side, "
+    ax.set_title(title or f"{res.transmitter_names[0]} -> {res.receiver_names[0]} ({res.method} side, "
                           f"{res.paths:,} paths)", fontsize=10)
     nz = np.flatnonzero(h.sum(axis=0) > 0)
     if len(nz):

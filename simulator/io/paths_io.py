@@ -19,13 +19,17 @@ import csv
 import io
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from raypath.simulator.errors import RaypathError
 from raypath.simulator.io.files import json_compatible
-from raypath.simulator.paths.pathset import PathSet
 
-ARRAY_FIELDS = ("transmitter", "receivers", "rx", "num_interactions", "types", "primitives",
+if TYPE_CHECKING:
+    from raypath.simulator.paths.pathset import PathSet
+
+ARRAY_FIELDS = ("transmitters", "receivers", "rx", "num_interactions", "types", "primitives",
                 "interaction_mask", "vertices", "length_m", "delay_s", "a", "jones",
                 "theta_t", "phi_t", "theta_r", "phi_r")
 CSV_COLUMNS = ("rx", "interactions", "primitives", "delay_s", "length_m", "a_re", "a_im",
@@ -48,7 +52,8 @@ def path_records(ps: PathSet) -> list[dict]:
 
 
 def pathset_to_json(ps: PathSet) -> dict:
-    return {"frequency_hz": float(ps.frequency_hz), "tx": ps.transmitter.tolist(),
+    """The JSON document of a path set (schema in the module docstring)."""
+    return {"frequency_hz": float(ps.frequency_hz), "tx": ps.transmitters[0].tolist(),
             "receivers": ps.receivers.tolist(), "paths": path_records(ps),
             "metadata": json_compatible(ps.metadata)}
 
@@ -63,11 +68,22 @@ def write_paths_npz(ps: PathSet, path: str | Path) -> None:
                         metadata_json=np.array(json.dumps(json_compatible(ps.metadata))), **arrays)
 
 
-def read_paths_npz(path: str | Path) -> PathSet:
-    with np.load(path, allow_pickle=False) as z:
-        kw = {name: z[name] for name in ARRAY_FIELDS}
-        return PathSet(frequency_hz=float(z["frequency_hz"]),
-                       metadata=json.loads(str(z["metadata_json"])), **kw)
+def read_paths_arrays(path: str | Path) -> dict:
+    """The keyword arguments of a :class:`PathSet` stored by :func:`write_paths_npz`
+    (use :meth:`PathSet.load`)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            kw = {name: z[name] for name in ARRAY_FIELDS if name in z.files}
+            if "transmitters" not in kw and "transmitter" in z.files:   # files before 0.2
+                kw["transmitters"] = z["transmitter"]
+            missing = sorted(set(ARRAY_FIELDS) - set(kw))
+            if missing or "frequency_hz" not in z.files:
+                raise RaypathError(f"{path}: not a raypath paths file (missing "
+                                   f"{', '.join(missing) or 'frequency_hz'})")
+            return dict(kw, frequency_hz=float(z["frequency_hz"]),
+                        metadata=json.loads(str(z["metadata_json"])))
+    except (OSError, ValueError) as exc:
+        raise RaypathError(f"{path}: cannot read paths ({exc})") from None
 
 
 def paths_csv_text(ps: PathSet) -> str:
@@ -96,8 +112,6 @@ def write_paths(ps: PathSet, path: str | Path) -> None:
     """Write by suffix: ``.json``, ``.npz`` or ``.csv``."""
     suffix = Path(path).suffix.lower()
     if suffix not in WRITERS:
-        from raypath.simulator.errors import RaypathError
-
         raise RaypathError(f"unknown output format {suffix!r} for {path}; use "
                            f"{', '.join(WRITERS)}")
     WRITERS[suffix](ps, path)
@@ -105,8 +119,6 @@ def write_paths(ps: PathSet, path: str | Path) -> None:
 
 def read_points_csv(path: str | Path) -> np.ndarray:
     """Receiver points from a CSV of x,y,z rows [m] (an optional header line is skipped)."""
-    from raypath.simulator.errors import RaypathError
-
     rows = []
     text = Path(path).read_text().splitlines()
     for n, line in enumerate(text, 1):

@@ -55,7 +55,7 @@ def cir_csv_text(paths, a: np.ndarray, rx_index: int) -> str:
     for i in paths.for_receiver(rx_index):
         g = abs(a[i]) ** 2
         w.writerow([f"{paths.delay_s[i]:.12e}", f"{a[i].real:.9e}", f"{a[i].imag:.9e}",
-                    f"{10 * np.log10(g):.6f}" if g > 0 else "", int(paths.order[i])])
+                    f"{10 * np.log10(g):.6f}" if g > 0 else "", int(paths.num_interactions[i])])
     return buf.getvalue()
 
 
@@ -74,7 +74,7 @@ def write_tunnel_results(out_dir: str | Path, paths, frequency_hz: float, polari
     tot = np.zeros(paths.receivers.shape[0], dtype=np.complex128)
     np.add.at(tot, paths.rx, ps.a * np.exp(-2j * np.pi * frequency_hz * ps.delay_s))
     gain_db = _gain_db(np.abs(tot) ** 2)
-    dist = axis_distance_m(paths.tunnel, paths.tx, paths.receivers)
+    dist = axis_distance_m(paths.tunnel, paths.transmitters[0], paths.receivers)
     write_atomic(files["axis"], axis_csv_text(dist, gain_db).encode())
     write_atomic(files["cir"], cir_csv_text(paths, ps.a, cir_rx).encode())
     _plot(files["plot"], paths, ps.a, dist, gain_db, frequency_hz, polarization, cir_rx)
@@ -91,7 +91,7 @@ def _plot(path: Path, paths, a, dist, gain_db, f, pol, cir_rx) -> None:
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
     lam = SPEED_OF_LIGHT / f
-    d_fs = np.linalg.norm(paths.receivers - paths.tx, axis=1)
+    d_fs = np.linalg.norm(paths.receivers - paths.transmitters[0], axis=1)
     ax[0].plot(dist, gain_db, "-", lw=1, label=f"tunnel ({pol}-pol)")
     ax[0].plot(dist, 20 * np.log10(lam / (4 * np.pi * np.maximum(d_fs, 1e-9))), "--", lw=1,
                label="free space")

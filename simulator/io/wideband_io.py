@@ -110,6 +110,21 @@ def write_bscan(scan, out_dir: Path, stem: str, title: str,
     return files
 
 
+def channel_npz_bytes(channel) -> bytes:
+    """Every array of a :class:`~raypath.simulator.wideband.channel.WidebandChannel`:
+    ``frequency_hz`` (K,), complex ``H`` (n_rx, K), the path list ``rx``, ``delay_s``, ``a``
+    (at ``center_frequency_hz``), ``transmitters`` (1, 3), ``receivers`` (n_rx, 3) [m],
+    ``frequency_flat`` and ``warnings`` (JSON string)."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, frequency_hz=channel.frequency_hz, H=channel.H,
+                        center_frequency_hz=channel.center_frequency_hz, rx=channel.rx,
+                        delay_s=channel.delay_s, a=channel.a,
+                        frequency_flat=channel.frequency_flat,
+                        transmitters=channel.transmitters, receivers=channel.receivers,
+                        warnings=json.dumps(list(channel.warnings)))
+    return buf.getvalue()
+
+
 def write_cir(channel, t_s, r, out_dir: Path, metadata: dict) -> dict[str, Path]:
     """``cfr.npz`` (``frequency_hz`` (K,), complex ``H`` (n_rx, K)), ``cir.npz`` (``t_s`` (T,),
     complex ``r`` (n_rx, T), the path list ``path_rx``, ``path_delay_s``, ``path_a``) and

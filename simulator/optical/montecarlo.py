@@ -54,9 +54,9 @@ import numpy.typing as npt
 
 from raypath.physics.optics import (SPEED_OF_LIGHT, brdf, sample_brdf,
                                     sample_cosine_power, to_world)
-from raypath.simulator.optical.setup import (RAY_EPSILON, Method, OpticalError, OpticalProgress, OpticalScene, TimeGrid)
-from raypath.simulator.optical.response import ImpulseResponse
 from raypath.simulator.optical.quadrature import los_response
+from raypath.simulator.optical.response import ImpulseResponse
+from raypath.simulator.optical.setup import (RAY_EPSILON, Method, OpticalError, OpticalProgress, OpticalScene, TimeGrid)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -232,8 +232,11 @@ def _trace(opt: OpticalScene, method: Method, paths: int, bounces: int, grid: Ti
         warnings.append(f"{outside.sum():.3g} W arrived after t_max = {grid.t_max_s:.3g} s "
                         f"(counted in the powers, not in h)")
     return ImpulseResponse(
-        method=method, sources=tuple(x.name for x in opt.sources),
-        receivers=tuple(x.name for x in opt.receivers), source_power_w=src_p, grid=grid,
+        method=method, transmitter_names=tuple(x.name for x in opt.sources),
+        receiver_names=tuple(x.name for x in opt.receivers),
+        transmitters=np.array([x.position for x in opt.sources], np.float64).reshape(-1, 3),
+        receivers=np.array([x.position for x in opt.receivers], np.float64).reshape(-1, 3),
+        source_power_w=src_p, grid=grid,
         h=s / norm, h_stderr=hstd / norm, h_total_stderr=htot_std / norm[..., 0],
         power_w=power, power_stderr_w=pstd, total_stderr_w=tot_std, delay_moments=mom,
         power_outside_grid_w=outside, paths=paths, segments=count.segments,

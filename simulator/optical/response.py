@@ -8,9 +8,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
+
+from raypath.simulator.io import optical_io
+from raypath.simulator.io.files import json_bytes, json_compatible, write_atomic
 
 from raypath.simulator.optical.setup import (OpticalError, TimeGrid)
 
@@ -25,8 +29,14 @@ class ImpulseResponse:
     Attributes
     ----------
     method : {"emitter", "receiver", "quadrature"}
-    sources, receivers : tuple of str
-        Names; pair ``(i, j)`` is source i to receiver j.
+    transmitter_names, receiver_names : tuple of str
+        Names of the sources and the receivers; pair ``(i, j)`` is source i to receiver j.
+    transmitters : (n_src, 3) float64
+        Source positions [m].
+    receivers : (n_rx, 3) float64
+        Receiver positions [m] (a surface receiver's is the one it was given, unused).
+    source_power_w : (n_src,) float64
+        Emitted optical power of each source [W].
     grid : TimeGrid
     h : (n_src, n_rx, K + 1, n_bins) float64
         h(t) per order [1/s per W emitted]; order 0 is the exact LOS term.
@@ -53,8 +63,10 @@ class ImpulseResponse:
     """
 
     method: str
-    sources: tuple[str, ...]
-    receivers: tuple[str, ...]
+    transmitter_names: tuple[str, ...]
+    receiver_names: tuple[str, ...]
+    transmitters: FloatArray
+    receivers: FloatArray
     source_power_w: FloatArray
     grid: TimeGrid
     h: FloatArray
@@ -102,9 +114,46 @@ class ImpulseResponse:
         return np.sqrt(np.maximum(var, 0.0))
 
     def pair(self, source: int | str = 0, receiver: int | str = 0) -> tuple[int, int]:
-        i = self.sources.index(source) if isinstance(source, str) else int(source)
-        j = self.receivers.index(receiver) if isinstance(receiver, str) else int(receiver)
+        """Indices ``(i, j)`` of a (source, receiver) pair given by index or name."""
+        i = (self.transmitter_names.index(source) if isinstance(source, str)
+             else int(source))
+        j = (self.receiver_names.index(receiver) if isinstance(receiver, str)
+             else int(receiver))
         return i, j
+
+    def to_dict(self) -> dict:
+        """Strict-JSON data: devices, time grid, per-order ``h`` [1/s per W] and its
+        standard error, powers [W] and errors, and the per-pair summary of summary.json
+        (DC gain, mean delay and RMS delay spread)."""
+        return json_compatible({
+            "method": self.method, "transmitter_names": list(self.transmitter_names),
+            "receiver_names": list(self.receiver_names), "transmitters": self.transmitters,
+            "receivers": self.receivers, "source_power_w": self.source_power_w,
+            "bin_width_s": self.grid.bin_width_s, "n_bins": self.grid.n_bins,
+            "h": self.h, "h_stderr": self.h_stderr, "h_total_stderr": self.h_total_stderr,
+            "power_w": self.power_w, "power_stderr_w": self.power_stderr_w,
+            "total_stderr_w": self.total_stderr_w,
+            "power_outside_grid_w": self.power_outside_grid_w,
+            "summary": optical_io.summary(self)})
+
+    def save(self, path: str | Path) -> Path:
+        """Write by suffix: ``.npz`` (h.npz), ``.csv`` (h.csv), ``.png`` (the plot), ``.json``
+        (:meth:`to_dict`), or, for a path without one of these suffixes, a folder with
+        h.csv, h.npz, summary.json and h.png (as ``raypath ir --out``). Returns the path."""
+        path = Path(path)
+        suffix = path.suffix.lower()
+        if suffix == ".npz":
+            write_atomic(path, optical_io.h_npz_bytes(self))
+        elif suffix == ".csv":
+            write_atomic(path, optical_io.h_csv_text(self).encode())
+        elif suffix == ".png":
+            write_atomic(path, optical_io.plot_png_bytes(self))
+        elif suffix == ".json":
+            write_atomic(path, json_bytes(self.to_dict()))
+        else:
+            path.mkdir(parents=True, exist_ok=True)
+            optical_io.write_ir(self, path)
+        return path
 
 
 # --------------------------------------------------------------------------- pulses

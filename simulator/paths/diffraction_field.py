@@ -92,8 +92,8 @@ import numpy.typing as npt
 
 from raypath.physics import utd
 from raypath.physics.polarization import interface_operator
-from raypath.simulator.interactions import InteractionType
 from raypath.simulator.errors import RaypathError
+from raypath.simulator.interactions import InteractionType
 from raypath.simulator.paths.surfaces import face_coefficients
 
 FloatArray = npt.NDArray[np.float64]

@@ -46,15 +46,16 @@ import numpy.typing as npt
 from raypath.physics.antennas import theta_phi, world_field_vector
 from raypath.physics.materials import SPEED_OF_LIGHT
 from raypath.physics.polarization import apply_interface, spherical_basis
+from raypath.simulator.errors import RaypathError
 from raypath.simulator.interactions import InteractionType
 from raypath.simulator.paths.diffraction_field import (diffraction_geometry,
                                                        diffraction_operators,
                                                        diffraction_slope_operators,
                                                        path_spreading)
-from raypath.simulator.errors import RaypathError
-from raypath.simulator.paths.geometry import PathGeometry, Receivers, Transmitter
+from raypath.simulator.paths.geometry import PathGeometry
 from raypath.simulator.paths.pathset import PathSet
 from raypath.simulator.paths.surfaces import face_coefficients
+from raypath.simulator.scene.devices import Receivers, Transmitter
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
@@ -215,7 +216,7 @@ def path_response(scene, geometry: PathGeometry, frequencies_hz: npt.ArrayLike,
     ``kinematics`` may be passed to reuse it across frequency chunks.
     """
     f = check_frequencies(frequencies_hz)
-    tx = transmitter or Transmitter(tuple(geometry.transmitter))
+    tx = transmitter or Transmitter(tuple(geometry.transmitters[0]))
     rxs = receivers or Receivers(geometry.receivers)
     kin = kinematics if kinematics is not None else PathKinematics.of(geometry)
     dg = (diffraction_geometry(scene, geometry, kin) if np.any(geometry.types == InteractionType.DIFFRACTION)
@@ -248,7 +249,7 @@ def evaluate(scene, geometry: PathGeometry, frequency_hz: float,
     f = float(frequency_hz) if np.ndim(frequency_hz) == 0 else np.nan
     if not np.isfinite(f) or f <= 0:
         raise RaypathError(f"frequency must be a positive number of hertz, got {frequency_hz!r}")
-    tx = transmitter or Transmitter(tuple(geometry.transmitter))
+    tx = transmitter or Transmitter(tuple(geometry.transmitters[0]))
     rxs = receivers or Receivers(geometry.receivers)
     resp = path_response(scene, geometry, [f], tx, rxs, surface_model,
                          diffraction_model=diffraction_model)
@@ -263,7 +264,7 @@ def evaluate(scene, geometry: PathGeometry, frequency_hz: float,
                  "warnings": resp.warnings, "stats": g.stats})
     w = g.vertices.shape[1]
     mask = np.arange(w)[None, :] < g.num_interactions[:, None]
-    return PathSet(frequency_hz=f, transmitter=g.transmitter, receivers=g.receivers, rx=g.rx,
+    return PathSet(frequency_hz=f, transmitters=g.transmitters, receivers=g.receivers, rx=g.rx,
                    num_interactions=g.num_interactions, types=g.types, primitives=g.primitives,
                    interaction_mask=mask, vertices=g.vertices, length_m=kin.length,
                    delay_s=kin.length / SPEED_OF_LIGHT, a=resp.a[:, 0], jones=resp.jones[:, 0],

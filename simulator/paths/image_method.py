@@ -284,6 +284,6 @@ def assemble(tx, rx, parts, max_depth, stats) -> PathGeometry:
     # unfolded lengths, for a deterministic order: receiver, then length
     length = path_lengths(tx, rx, r, n, v)
     order = np.lexsort((length, r))
-    return PathGeometry(transmitter=tx, receivers=rx, rx=r[order], num_interactions=n[order],
+    return PathGeometry(transmitters=tx, receivers=rx, rx=r[order], num_interactions=n[order],
                         types=t[order].astype(np.uint8), primitives=f[order].astype(np.int64),
                         vertices=v[order], stats=stats)

@@ -17,12 +17,14 @@ Dimensions
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from raypath.simulator.interactions import INTERACTION_LETTERS
+from raypath.simulator.io import paths_io
 
 DIMS: dict[str, tuple[str, ...]] = {
     "rx": ("path",),
@@ -49,8 +51,8 @@ class PathSet:
     ----------
     frequency_hz : float
         Frequency [Hz] of ``a`` and ``jones``.
-    transmitter : (3,) float64
-        Transmitter position [m].
+    transmitters : (1, 3) float64
+        Transmitter position [m] (one transmitter per path set; given as (3,) or (1, 3)).
     receivers : (num_rx, 3) float64
         Receiver positions [m].
     rx : (num_paths,) int64
@@ -84,7 +86,7 @@ class PathSet:
     """
 
     frequency_hz: float
-    transmitter: npt.NDArray[np.float64]
+    transmitters: npt.NDArray[np.float64]
     receivers: npt.NDArray[np.float64]
     rx: npt.NDArray[np.int64]
     num_interactions: npt.NDArray[np.int64]
@@ -103,6 +105,8 @@ class PathSet:
     metadata: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "transmitters",
+                           np.asarray(self.transmitters, dtype=np.float64).reshape(1, 3))
         for f in fields(self):
             v = getattr(self, f.name)
             if isinstance(v, np.ndarray):
@@ -158,3 +162,20 @@ class PathSet:
         out[self.rx, slot] = v
         mask[self.rx, slot] = False
         return np.ma.MaskedArray(out, mask=mask)
+
+    def to_dict(self) -> dict:
+        """The path set as strict-JSON data (the ``.json`` schema of
+        :mod:`raypath.simulator.io.paths_io`: ``tx``, ``receivers``, one record per path)."""
+        return paths_io.pathset_to_json(self)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the path set by suffix: ``.json`` (:meth:`to_dict`), ``.npz`` (every array
+        under its attribute name; :meth:`load` reads it back) or ``.csv`` (one row per
+        path). Returns the path written."""
+        paths_io.write_paths(self, path)
+        return Path(path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "PathSet":
+        """A path set saved as ``.npz`` by :meth:`save`."""
+        return cls(**paths_io.read_paths_arrays(path))

@@ -66,14 +66,13 @@ from raypath.simulator.paths import diffraction
 from raypath.simulator.paths.candidates import FaceGeometry
 from raypath.simulator.paths.diffraction_field import check_model
 from raypath.simulator.paths.field import SURFACE_MODELS, SurfaceModel, evaluate
-from raypath.simulator.paths.geometry import PathGeometry, Receivers, Transmitter
+from raypath.simulator.paths.geometry import PathGeometry
 from raypath.simulator.paths.graph_pruning import GraphPruned
 from raypath.simulator.paths.image_method import assemble, solve_group
 from raypath.simulator.paths.pathset import PathSet
 from raypath.simulator.paths.pruning import get_generator
+from raypath.simulator.scene.devices import Receivers, Transmitter
 from raypath.visibility.graph import GraphOptions, VisibilityGraph
-
-__all__ = ["PathSolver", "PathGeometry", "Receivers", "Transmitter", "evaluate"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -157,11 +156,18 @@ class PathSolver:
                 "diffraction_model": self.diffraction_model}
 
     # ------------------------------------------------------------------ stages
-    def trace(self, scene, transmitter: npt.ArrayLike, receivers: npt.ArrayLike) -> PathGeometry:
-        """Geometric stage: all valid paths from ``transmitter`` (3,) to ``receivers`` (n, 3)."""
-        tx = _check_points(transmitter, "transmitter position")
+    def trace(self, scene, transmitters: npt.ArrayLike | Transmitter,
+              receivers: npt.ArrayLike | Receivers) -> PathGeometry:
+        """Geometric stage (frequency-free): every valid path from the transmitter
+        ((3,) or (1, 3) [m], or a :class:`Transmitter`) to ``receivers`` ((n, 3) [m] or
+        :class:`Receivers`)."""
+        if isinstance(transmitters, Transmitter):
+            transmitters = transmitters.position
+        if isinstance(receivers, Receivers):
+            receivers = receivers.positions
+        tx = _check_points(transmitters, "transmitter position")
         if len(tx) != 1:
-            raise RaypathError("give exactly one transmitter position")
+            raise RaypathError(f"PathSolver traces one transmitter per call, got {len(tx)}")
         tx = tx[0]
         rx = _check_points(receivers, "receiver positions")
         if len(rx) > MAX_RECEIVERS:
@@ -193,11 +199,30 @@ class PathSolver:
                         diffracted.faces, diffracted.types, stats, self.diffraction_lit_region))
         return assemble(tx, rx, out, self.max_depth, stats)
 
-    def __call__(self, scene, transmitter: npt.ArrayLike | Transmitter,
+    def __call__(self, scene, transmitters: npt.ArrayLike | Transmitter,
                  receivers: npt.ArrayLike | Receivers, frequency_hz: float) -> PathSet:
-        """Both stages: the :class:`PathSet` at ``frequency_hz`` [Hz]."""
-        tx = transmitter if isinstance(transmitter, Transmitter) else Transmitter(
-            tuple(np.asarray(transmitter, float).reshape(3)))
+        """Both stages: the :class:`PathSet` at ``frequency_hz`` [Hz].
+
+        Parameters
+        ----------
+        scene : Scene
+            From :func:`raypath.load_scene`.
+        transmitters : (3,) or (1, 3) float, or Transmitter
+            The transmitter position [m] (one per call), or a :class:`Transmitter` with
+            its orientation and antenna.
+        receivers : (n, 3) float, or Receivers
+            Receiver positions [m], or :class:`Receivers` with orientation and antenna.
+        frequency_hz : float
+            Carrier frequency [Hz].
+        """
+        if isinstance(transmitters, Transmitter):
+            tx = transmitters
+        else:
+            pos = _check_points(transmitters, "transmitter position")
+            if len(pos) != 1:
+                raise RaypathError(f"PathSolver traces one transmitter per call, "
+                                   f"got {len(pos)}")
+            tx = Transmitter(tuple(pos[0]))
         rxs = receivers if isinstance(receivers, Receivers) else Receivers(
             _check_points(receivers, "receiver positions"))
         geometry = self.trace(scene, tx.position, rxs.positions)

@@ -7,6 +7,7 @@ Conventions and references: see :mod:`raypath.simulator.tunnel.solver`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -14,6 +15,8 @@ import numpy.typing as npt
 
 from raypath.physics.materials import SPEED_OF_LIGHT, LayerStack
 from raypath.physics.multilayer import fresnel_coefficients, stack_coefficients
+from raypath.simulator.io import tunnel_io
+from raypath.simulator.io.files import json_bytes, json_compatible, write_atomic
 from raypath.simulator.tunnel.rays import TunnelInputError, transverse_basis
 from raypath.visibility.tunnel_geometry import Tunnel
 
@@ -101,21 +104,22 @@ class TunnelPaths:
     """Exact tunnel paths (immutable): geometry of every path and the physics stage.
 
     Arrays are over paths ``P`` (sorted by receiver, then length) and reflection
-    columns ``K`` (padded beyond each path's ``order``; use ``order`` as the mask).
+    columns ``K`` (padded beyond each path's ``num_interactions``, the mask). Field
+    names are those of :class:`~raypath.simulator.paths.pathset.PathSet`.
     """
 
     tunnel: Tunnel
-    tx: FloatArray
-    """Transmitter position (3,) [m]."""
+    transmitters: FloatArray
+    """Transmitter position (1, 3) [m]."""
     receivers: FloatArray
     """Receiver positions (M, 3) [m]."""
     rx: np.ndarray
     """Receiver index of each path (P,)."""
-    order: np.ndarray
+    num_interactions: np.ndarray
     """Number of reflections (P,)."""
-    surfaces: np.ndarray
-    """Canonical surface index of each reflection (P, K); valid where k < order."""
-    points: FloatArray
+    primitives: np.ndarray
+    """Canonical surface index of each reflection (P, K); valid where k < num_interactions."""
+    vertices: FloatArray
     """Reflection points (P, K, 3) [m]."""
     k_in: FloatArray
     """Incident unit directions at each reflection (P, K, 3)."""
@@ -165,8 +169,9 @@ class TunnelPaths:
         if p == 0:
             return np.zeros((0, 2, 2), dtype=np.complex128)
         lam = SPEED_OF_LIGHT / f
-        m = reflection_jones(self.tunnel, f, self.d_launch, self.d_arrival, self.order,
-                             self.surfaces, self.k_in, self.normals, self.cos_inc)
+        m = reflection_jones(self.tunnel, f, self.d_launch, self.d_arrival,
+                             self.num_interactions, self.primitives, self.k_in, self.normals,
+                             self.cos_inc)
         det_eff = np.maximum(np.abs(self.tube_det), lam * self.length_m)
         scale = (lam / (4.0 * np.pi)) * np.exp(0.5j * np.pi * self.caustics) / np.sqrt(det_eff)
         return m * scale[:, None, None]
@@ -192,11 +197,11 @@ class TunnelPaths:
 
         jones = self.jones(frequency_hz)
         a = self.coefficients(frequency_hz, polarization)
-        k = self.surfaces.shape[1] if self.surfaces.ndim == 2 else 0
-        mask = np.arange(k)[None, :] < self.order[:, None]
+        k = self.primitives.shape[1] if self.primitives.ndim == 2 else 0
+        mask = np.arange(k)[None, :] < self.num_interactions[:, None]
         types = np.where(mask, InteractionType.REFLECTION, 0).astype(np.uint8)
-        prims = np.where(mask, self.surfaces, 0)
-        verts = np.where(mask[:, :, None], self.points, 0.0)
+        prims = np.where(mask, self.primitives, 0)
+        verts = np.where(mask[:, :, None], self.vertices, 0.0)
         dep = self.d_launch
         arr = -self.d_arrival
         meta = {"solver": "tunnel", "polarization": polarization,
@@ -205,9 +210,9 @@ class TunnelPaths:
                 "caustic_paths": int(self.caustic_flags(frequency_hz).sum()),
                 "stats": dict(self.stats)}
         meta.update(metadata or {})
-        return PathSet(frequency_hz=float(frequency_hz), transmitter=self.tx,
+        return PathSet(frequency_hz=float(frequency_hz), transmitters=self.transmitters,
                        receivers=self.receivers, rx=self.rx.astype(np.int64),
-                       num_interactions=self.order.astype(np.int64), types=types,
+                       num_interactions=self.num_interactions.astype(np.int64), types=types,
                        primitives=prims.astype(np.int64), interaction_mask=mask,
                        vertices=verts, length_m=self.length_m, delay_s=self.delay_s, a=a,
                        jones=jones, theta_t=np.arccos(np.clip(dep[:, 2], -1, 1)),
@@ -231,8 +236,40 @@ class TunnelPaths:
 
     def sequences(self) -> list[tuple[int, ...]]:
         """Reflection sequences (canonical surface indices) of every path."""
-        return [tuple(int(x) for x in self.surfaces[i, :self.order[i]]) for i in range(self.num_paths)]
+        return [tuple(int(x) for x in self.primitives[i, :self.num_interactions[i]])
+                for i in range(self.num_paths)]
 
     def for_receiver(self, i: int) -> np.ndarray:
         """Indices of the paths of receiver ``i``, sorted by length."""
         return np.flatnonzero(self.rx == i)
+
+    def to_dict(self) -> dict:
+        """The frequency-free geometry as strict-JSON data: devices [m], per path the
+        receiver, the reflections (surface ids, points [m]), length [m], delay [s],
+        caustics crossed; surface names and the run's counters."""
+        paths = []
+        for i in range(self.num_paths):
+            n = int(self.num_interactions[i])
+            paths.append({"rx": int(self.rx[i]), "primitives": self.primitives[i, :n],
+                          "vertices": self.vertices[i, :n], "length_m": self.length_m[i],
+                          "delay_s": self.length_m[i] / SPEED_OF_LIGHT,
+                          "caustics": int(self.caustics[i])})
+        return json_compatible({
+            "transmitters": self.transmitters, "receivers": self.receivers, "paths": paths,
+            "surfaces": [s.name for s in self.tunnel.surfaces], "stats": self.stats})
+
+    def save(self, path: str | Path, frequency_hz: float | None = None,
+             polarization: Polarization = "V", cir_rx: int = -1) -> Path:
+        """Write ``.json`` (:meth:`to_dict`, frequency-free) or, for a path without that
+        suffix, a folder with paths.json, axis_power.csv, cir.csv and tunnel.png at
+        ``frequency_hz`` [Hz] (as ``raypath tunnel --out``; ``cir_rx`` the receiver of the
+        CIR, default the last). Returns the path."""
+        path = Path(path)
+        if path.suffix.lower() == ".json":
+            write_atomic(path, json_bytes(self.to_dict()))
+            return path
+        if frequency_hz is None:
+            raise TunnelInputError("saving a tunnel result folder needs frequency_hz [Hz]")
+        tunnel_io.write_tunnel_results(path, self, frequency_hz, polarization,
+                                       cir_rx % len(self.receivers))
+        return path

@@ -269,19 +269,19 @@ def ring_families(paths) -> dict:
     tunnel axis at the transmitter [rad]; ``axis`` (3,) that axis.
     """
     tunnel = paths.tunnel
-    loc = tunnel.locate(paths.tx[None, :])
+    loc = tunnel.locate(paths.transmitters[0][None, :])
     _, tangent = tunnel.axis_point(loc["s"])
     axis = tangent[0] / np.linalg.norm(tangent[0])
     curved = np.array([sf.kind not in ("plane", "facet") for sf in tunnel.surfaces])
-    k = paths.surfaces.shape[1] if paths.surfaces.ndim == 2 else 0
-    mask = np.arange(k)[None, :] < paths.order[:, None]
-    on_curved = curved[np.where(mask, paths.surfaces, 0)]
-    all_curved = np.all(on_curved | ~mask, axis=1) & (paths.order > 0)
+    k = paths.primitives.shape[1] if paths.primitives.ndim == 2 else 0
+    mask = np.arange(k)[None, :] < paths.num_interactions[:, None]
+    on_curved = curved[np.where(mask, paths.primitives, 0)]
+    all_curved = np.all(on_curved | ~mask, axis=1) & (paths.num_interactions > 0)
     keys: dict[tuple, int] = {}
     fam = np.full(paths.num_paths, -1, dtype=np.int64)
     for i in np.flatnonzero(all_curved):
-        o = int(paths.order[i])
-        fam[i] = keys.setdefault((int(paths.rx[i]),) + tuple(int(v) for v in paths.surfaces[i, :o]),
+        o = int(paths.num_interactions[i])
+        fam[i] = keys.setdefault((int(paths.rx[i]),) + tuple(int(v) for v in paths.primitives[i, :o]),
                                  len(keys))
     nf = len(keys)
     seqs = np.full((nf, max(k, 1)), -1, dtype=np.int64)
@@ -319,7 +319,8 @@ def ring_gain(paths, frequency_hz: float, polarization: str = "V", n_azimuth: in
 
     if rings is None:
         fams = ring_families(paths)
-        rays = trace_rings(paths.tunnel, paths.tx, fams["axis"], paths.receivers[fams["rx"]],
+        rays = trace_rings(paths.tunnel, paths.transmitters[0], fams["axis"],
+                           paths.receivers[fams["rx"]],
                            fams["seqs"], fams["orders"], fams["theta0"], n_azimuth)
     else:
         fams, rays = rings

@@ -107,9 +107,9 @@ import numpy.typing as npt
 
 from raypath.physics.materials import LayerStack
 from raypath.physics.multilayer import fresnel_coefficients, stack_coefficients
-from raypath.simulator.tunnel.results import Polarization, TunnelPaths, readonly
 from raypath.simulator.tunnel.rays import (TunnelInputError, transverse_basis, Segments, sigma_max,
                                            trace_free, trace_sequence, hammersley_directions)
+from raypath.simulator.tunnel.results import Polarization, TunnelPaths, readonly
 from raypath.visibility.tunnel_geometry import Tunnel
 
 __all__ = ["TunnelSolver", "TunnelPaths", "TunnelInputError", "hammersley_directions",
@@ -137,7 +137,7 @@ class TunnelSolver:
     min_power_db : float or None
         Stop a launched ray when the product of its reflection powers
         ``(|r_TE|^2 + |r_TM|^2)/2`` falls below this [dB] (needs
-        ``threshold_frequency_hz`` in the call); None: no threshold.
+        ``frequency_hz`` in the call); None: no threshold.
     sphere_factor : float
         Reception sphere radius in units of ``alpha * max(L, sigma)`` (default 2.0).
         Since every candidate is refined, a large sphere only costs refinements; it
@@ -186,11 +186,32 @@ class TunnelSolver:
         if not (self.sphere_factor > 0 and np.isfinite(self.sphere_factor)):
             raise TunnelInputError("sphere_factor must be positive")
 
-    def __call__(self, tunnel: Tunnel, tx: npt.ArrayLike, receivers: npt.ArrayLike, *,
-                 threshold_frequency_hz: float | None = None,
+    def __call__(self, tunnel: Tunnel, transmitters: npt.ArrayLike, receivers: npt.ArrayLike,
+                 frequency_hz: float | None = None, *,
                  progress: Progress | None = None) -> TunnelPaths:
+        """Every exact path from the transmitter to each receiver.
+
+        Parameters
+        ----------
+        tunnel : Tunnel
+            The tunnel (:func:`raypath.simulator.io.tunnel_file.load_tunnel`).
+        transmitters : (3,) or (1, 3) float
+            Transmitter position [m] (one per call).
+        receivers : (M, 3) float
+            Receiver positions [m].
+        frequency_hz : float, optional
+            Frequency [Hz] at which ``min_power_db`` is evaluated (needed only then).
+            The result is frequency-free: evaluate it at any frequency with
+            :meth:`TunnelPaths.coefficients` or :meth:`TunnelPaths.to_pathset`.
+        progress : callable, optional
+            ``progress(stage, fraction)``.
+        """
         t_start = time.perf_counter()
-        tx = np.asarray(tx, dtype=np.float64).reshape(3)
+        tx = np.asarray(transmitters, dtype=np.float64)
+        if tx.size != 3:
+            raise TunnelInputError("give one transmitter position (x, y, z) [m] per call, "
+                                   f"got shape {tx.shape}")
+        tx = tx.reshape(3)
         rxs = np.atleast_2d(np.asarray(receivers, dtype=np.float64))
         if rxs.ndim != 2 or rxs.shape[1] != 3 or rxs.shape[0] == 0:
             raise TunnelInputError("receivers must be an (M, 3) array of positions, M >= 1")
@@ -215,7 +236,7 @@ class TunnelSolver:
         alpha = np.sqrt(omega / dirs.shape[0])
         stats["alpha_rad"] = float(alpha)
         report("launching", 0.0)
-        cands = self._launch(tunnel, tx, rxs, dirs, alpha, threshold_frequency_hz, stats)
+        cands = self._launch(tunnel, tx, rxs, dirs, alpha, frequency_hz, stats)
         stats["t_launch_s"] = time.perf_counter() - t_start
         report("refining", 0.4)
 
@@ -225,8 +246,8 @@ class TunnelSolver:
         stats["t_refine_s"] = time.perf_counter() - t1
         stats["t_total_s"] = time.perf_counter() - t_start
         report("done", 1.0)
-        return TunnelPaths(tunnel=tunnel, tx=readonly(tx), receivers=readonly(rxs),
-                           stats=stats, **{k: readonly(v) for k, v in paths.items()})
+        return TunnelPaths(tunnel=tunnel, transmitters=readonly(tx[None, :]),
+                           receivers=readonly(rxs), stats=stats, **{k: readonly(v) for k, v in paths.items()})
 
     # -- stage 1 --------------------------------------------------------------------
     def _launch(self, tunnel, tx, rxs, dirs, alpha, f_thr, stats) -> dict:
@@ -284,7 +305,7 @@ class TunnelSolver:
         floor = None
         if self.min_power_db is not None:
             if f_thr is None:
-                raise TunnelInputError("min_power_db needs threshold_frequency_hz")
+                raise TunnelInputError("min_power_db needs frequency_hz in the call")
             floor = 10.0 ** (self.min_power_db / 10.0)
 
             def power_fn(surf, cosi):
@@ -456,8 +477,9 @@ class TunnelSolver:
         sel = sel[final]
         stats["paths"] = int(sel.size)
         k = max(int(order[idx].max(initial=0)), 1) if idx.size else 1
-        return {"rx": rx_i[sel], "order": order[idx][sel], "surfaces": seq[idx][sel][:, :k],
-                "points": fin["points"][sel][:, :k], "k_in": fin["k_in"][sel][:, :k],
+        return {"rx": rx_i[sel], "num_interactions": order[idx][sel],
+                "primitives": seq[idx][sel][:, :k], "vertices": fin["points"][sel][:, :k],
+                "k_in": fin["k_in"][sel][:, :k],
                 "normals": fin["normals"][sel][:, :k], "cos_inc": fin["cos_inc"][sel][:, :k],
                 "d_launch": d[idx][sel], "d_arrival": fin["d_last"][sel],
                 "length_m": length[sel], "tube_det": fin["det"][sel],

@@ -44,6 +44,7 @@ References
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -52,9 +53,12 @@ import numpy.typing as npt
 from raypath.physics import signals
 from raypath.physics.materials import SPEED_OF_LIGHT
 from raypath.simulator.errors import RaypathError
-from raypath.simulator.paths.geometry import PathGeometry, Receivers, Transmitter
+from raypath.simulator.io import wideband_io
+from raypath.simulator.io.files import json_bytes, json_compatible, write_atomic
 from raypath.simulator.paths.field import (PathKinematics, SurfaceModel, check_frequencies,
                                            path_response)
+from raypath.simulator.paths.geometry import PathGeometry
+from raypath.simulator.scene.devices import Receivers, Transmitter
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
@@ -85,7 +89,10 @@ class WidebandChannel:
         The discrete path list: receiver, delay [s], coefficient at the centre frequency [1].
     frequency_flat : bool
         Whether ``H`` uses the centre-frequency coefficients at every frequency.
-    num_receivers : int
+    transmitters : (1, 3) float64
+        Transmitter position [m].
+    receivers : (n_rx, 3) float64
+        Receiver positions [m]; ``num_receivers`` is their count.
     warnings : list of str
         Material warnings (validity ranges, layer stacks) of the physical stage.
     """
@@ -97,8 +104,13 @@ class WidebandChannel:
     delay_s: FloatArray
     a: ComplexArray
     frequency_flat: bool
-    num_receivers: int
+    transmitters: FloatArray
+    receivers: FloatArray
     warnings: list[str] = field(default_factory=list)
+
+    @property
+    def num_receivers(self) -> int:
+        return len(self.receivers)
 
     def per_receiver(self) -> tuple[ComplexArray, FloatArray, npt.NDArray[np.bool_]]:
         """Path list padded per receiver: ``a`` and ``tau`` (n_rx, P_max), and the valid mask."""
@@ -113,6 +125,31 @@ class WidebandChannel:
         r = self.rx[order]
         a[r, slot], tau[r, slot], mask[r, slot] = self.a[order], self.delay_s[order], True
         return a, tau, mask
+
+    def to_dict(self) -> dict:
+        """Strict-JSON data: frequencies [Hz], ``H`` as ``{"re", "im"}`` (n_rx, K), the
+        path list (receiver, delay [s], ``a`` as re/im at the centre frequency), devices."""
+        return json_compatible({
+            "frequency_hz": self.frequency_hz, "center_frequency_hz": self.center_frequency_hz,
+            "H": {"re": self.H.real, "im": self.H.imag}, "frequency_flat": self.frequency_flat,
+            "transmitters": self.transmitters, "receivers": self.receivers,
+            "paths": {"rx": self.rx, "delay_s": self.delay_s,
+                      "a": {"re": self.a.real, "im": self.a.imag}},
+            "warnings": list(self.warnings)})
+
+    def save(self, path: str | Path) -> Path:
+        """Write ``.npz`` (every array, :func:`raypath.simulator.io.wideband_io.channel_npz_bytes`)
+        or ``.json`` (:meth:`to_dict`); returns the path."""
+        path = Path(path)
+        suffix = path.suffix.lower()
+        if suffix == ".npz":
+            write_atomic(path, wideband_io.channel_npz_bytes(self))
+        elif suffix == ".json":
+            write_atomic(path, json_bytes(self.to_dict()))
+        else:
+            raise RaypathError(f"unknown channel format {suffix or 'without suffix'!r} for "
+                               f"{path}: use .npz or .json")
+        return path
 
 
 def check_band(frequency_hz: npt.ArrayLike) -> FloatArray:
@@ -182,7 +219,7 @@ def channel(scene, geometry: PathGeometry, frequency_hz: npt.ArrayLike, *,
     H = np.zeros((n_rx, len(f)), np.complex128)
     if p == 0:
         return WidebandChannel(f, H, fc, g.rx.copy(), tau, np.zeros(0, np.complex128),
-                               bool(frequency_flat), n_rx, [])
+                               bool(frequency_flat), g.transmitters, g.receivers, [])
     centre = response([fc])
     a_c = centre.a[:, 0]
     warnings = set(centre.warnings)
@@ -202,8 +239,8 @@ def channel(scene, geometry: PathGeometry, frequency_hz: npt.ArrayLike, *,
             warnings.update(resp.warnings)
         terms = a[order] * np.exp(-2j * np.pi * tau[order][:, None] * fk[None, :])
         H[owners, s:s + step] = np.add.reduceat(terms, starts, axis=0)
-    return WidebandChannel(f, H, fc, g.rx.copy(), tau, a_c, bool(frequency_flat), n_rx,
-                           sorted(warnings))
+    return WidebandChannel(f, H, fc, g.rx.copy(), tau, a_c, bool(frequency_flat),
+                           g.transmitters, g.receivers, sorted(warnings))
 
 
 def pulse_spectrum(pulse: Pulse, frequency_hz: npt.ArrayLike, rolloff: float = 0.25

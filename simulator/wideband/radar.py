@@ -42,16 +42,19 @@ hyperbola whose density follows the number of facets.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 import numpy.typing as npt
 
 from raypath.physics.antennas import Antenna
-from raypath.simulator.wideband import channel as wideband
 from raypath.simulator.errors import RaypathError
-from raypath.simulator.paths.geometry import Receivers, Transmitter
+from raypath.simulator.io import wideband_io
+from raypath.simulator.io.files import json_bytes, json_compatible, write_atomic
 from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.scene.devices import Receivers, Transmitter
+from raypath.simulator.wideband import channel as wideband
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
@@ -167,6 +170,31 @@ class BScan:
         """``20 log10 |r|`` (N, T) [dB]; exactly zero responses give -inf."""
         with np.errstate(divide="ignore"):
             return 20.0 * np.log10(np.abs(self.r))
+
+    def to_dict(self) -> dict:
+        """Strict-JSON data: positions [m], delays [s], ``r`` and ``H`` as ``{"re", "im"}``."""
+        return json_compatible({
+            "positions": self.positions, "track_m": self.track_m, "t_s": self.t_s,
+            "r": {"re": self.r.real, "im": self.r.imag}, "frequency_hz": self.frequency_hz,
+            "H": {"re": self.H.real, "im": self.H.imag}, "num_paths": self.num_paths,
+            "metadata": self.metadata})
+
+    def save(self, path: str | Path, title: str = "B-scan") -> Path:
+        """Write ``.npz`` (every array), ``.png`` (|r| [dB] over position and delay),
+        ``.json`` (:meth:`to_dict`) or, for a path without one of these suffixes, a folder
+        with bscan.npz and bscan.png (as ``raypath radar --out``). Returns the path."""
+        path = Path(path)
+        suffix = path.suffix.lower()
+        if suffix == ".npz":
+            write_atomic(path, wideband_io.bscan_npz_bytes(self))
+        elif suffix == ".png":
+            write_atomic(path, wideband_io.bscan_png_bytes(self, title))
+        elif suffix == ".json":
+            write_atomic(path, json_bytes(self.to_dict()))
+        else:
+            path.mkdir(parents=True, exist_ok=True)
+            wideband_io.write_bscan(self, path, "bscan", title)
+        return path
 
 
 def acquire(scene, radar: Radar, positions: npt.ArrayLike,

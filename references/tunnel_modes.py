@@ -45,8 +45,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import jn_zeros, jv
 
-from raypath.physics.materials import SPEED_OF_LIGHT
+from raypath.physics.materials import SPEED_OF_LIGHT, ConstantMaterial
 from raypath.physics.multilayer import fresnel_coefficients
+from raypath.visibility.tunnel_geometry import CircularProfile, StraightSection, build_tunnel
 
 
 def _theta_hat(k):
@@ -159,7 +160,7 @@ def fit_db_per_100m(distance_m, gain_db):
     return -100.0 * slope
 
 
-def _modal_factors(eta):
+def modal_factors(eta):
     k = complex(eta)
     return ((k + 1) / (2 * np.sqrt(k - 1))).real, (1 / np.sqrt(k - 1)).real, \
         (k / np.sqrt(k - 1)).real
@@ -179,7 +180,7 @@ def circular_mode_sum(frequency_hz, radius, eta, tx, rx, p_tx, q_rx, u_max=12.0)
     """
     lam = SPEED_OF_LIGHT / frequency_hz
     k = 2 * np.pi / lam
-    nu_h, nu_te, nu_tm = _modal_factors(eta)
+    nu_h, nu_te, nu_tm = modal_factors(eta)
     a = float(radius)
     tx = np.asarray(tx, float)
     rx = np.atleast_2d(np.asarray(rx, float))
@@ -221,8 +222,8 @@ def rectangular_mode_sum(frequency_hz, width, height, eta_side, eta_fc, tx, rx, 
     ``polarization`` 'V' (E along z) or 'H' (E along y). Returns (n,) coefficients."""
     lam = SPEED_OF_LIGHT / frequency_hz
     k = 2 * np.pi / lam
-    _, te1, tm1 = _modal_factors(eta_side)
-    _, te2, tm2 = _modal_factors(eta_fc)
+    _, te1, tm1 = modal_factors(eta_side)
+    _, te2, tm2 = modal_factors(eta_fc)
     tx = np.asarray(tx, float)
     rx = np.atleast_2d(np.asarray(rx, float))
     x = rx[:, 0] - tx[0]
@@ -256,3 +257,64 @@ def l0_mode_sum(f: float, a: float, nu: float, x: np.ndarray) -> np.ndarray:
         norm = np.pi * a**2 * jv(1, u) ** 2
         tot += lam * np.exp(-1j * beta * x - al * nu * x) / (2 * beta * norm)
     return tot
+
+
+ROCK = ConstantMaterial(name="rock", relative_permittivity=5.0, conductivity_s_per_m=0.01)
+
+
+def bend_loss_factor(width, wavelength, radius):
+    """Side-wall loss of EH11 in a gentle bend over that of the straight guide.
+
+    Conformal mapping of the bend (radius R, width a) gives a straight guide with
+    ``n^2 = 1 + 2 y / R``; first-order perturbation couples the symmetric mode
+    ``cos(pi y / a)`` to the antisymmetric ``sin(2 pi y / a)`` with
+    ``c2 = 32 k^2 a^3 / (27 pi^4 R)``, ``2 c2 = 256 a^3 / (27 pi^2 lambda^2 R)``. The
+    wall loss goes with the squared normal derivative at the two walls,
+    ``(pi/a)^2 [(1 + 2 c2)^2 + (1 - 2 c2)^2]``, over the mode's norm ``1 + c2^2``:
+    factor ``(1 + 4 c2^2) / (1 + c2^2) = 1 + 3 c2^2 + O(c2^4)``. (An earlier version
+    left out the norm, ``1 + 4 c2^2``, a third too much extra loss.) Valid for
+    ``2 c2 << 1`` (method: Marcuse, "Light Transmission Optics", 2nd ed., 1982,
+    Sect. 9.3). Returns ``(factor, 2 c2)``. Used by validation/tunnel_modal.py to
+    show where geometrical optics departs from the wave result (see the README).
+    """
+    two_c2 = 256.0 * width**3 / (27.0 * np.pi**2 * wavelength**2 * radius)
+    c2 = 0.5 * two_c2
+    return (1.0 + 4.0 * c2**2) / (1.0 + c2**2), two_c2
+
+
+def gallery_db_per_m(frequency_hz, radius, height, eta_side, eta_fc, polarization):
+    """Attenuation in a strong bend (``a^3 >> lambda^2 R``), whispering-gallery regime.
+
+    The field hugs the concave outer wall; a ray grazing it at angle psi loses
+    ``4 psi Re(g)`` of its power per bounce (g = 1/sqrt(K-1) for TE, K/sqrt(K-1) for
+    TM) every ``2 R psi`` metres, i.e. ``2 Re(g) / R`` per metre whatever psi, the
+    leading term of the gallery-mode attenuation on a concave impedance wall (Mahmoud
+    and Wait, Radio Sci. 9(5), 1974: curvature makes the low-order modes cling to the
+    outer wall). Floor and ceiling keep their straight-guide (Emslie) term.
+    Leading order in ``g psi``: the exact Fresnel loss per bounce exceeds ``4 psi Re(g)``
+    by about ``(|g| psi)^2 / 3``, 0.2 % for TE and 4-7 % for TM at the 8 degrees of the
+    gallery rays in the test below.
+    """
+    lam = SPEED_OF_LIGHT / frequency_hz
+    te_s, tm_s = (1 / np.sqrt(eta_side - 1)).real, (eta_side / np.sqrt(eta_side - 1)).real
+    te_f, tm_f = (1 / np.sqrt(eta_fc - 1)).real, (eta_fc / np.sqrt(eta_fc - 1)).real
+    side, fc = (tm_s, te_f) if polarization == "H" else (te_s, tm_f)
+    return 4.343 * (2.0 * side / radius + lam**2 * fc / height**3)
+
+
+def circular_case(frequency_hz=9e8):
+    """900 MHz: radius 2 m, source 0.18 m and receivers 0.11 m off the axis, 400-1000 m.
+    2.4 GHz: the same scaled by 1/2 across (radius 1 m, offsets 0.09 m and 0.056 m), at
+    250-600 m, where the mode sum is EH11 (fits 2.976 / 2.979 vs 2.978 dB/100 m, ripple
+    0.35 dB; a 2 m tunnel reaches its far zone at 2.4 GHz only after several km)."""
+    if frequency_hz == 9e8:
+        a, scale, x0, x1 = 2.0, 1.0, 400.0, 1000.0
+    elif frequency_hz == 2.4e9:
+        a, scale, x0, x1 = 1.0, 0.5, 250.0, 600.0
+    else:
+        raise ValueError(frequency_hz)
+    tun = build_tunnel(CircularProfile(a), [StraightSection(x1 + 100.0)], {"walls": ROCK})
+    zc = tun.profile.axis_height
+    x = np.linspace(x0, x1, 31)
+    rx = np.stack([x, np.full_like(x, -0.1 * scale), np.full_like(x, zc - 0.05 * scale)], 1)
+    return tun, np.array([2.0, 0.15 * scale, zc + 0.1 * scale]), rx, x

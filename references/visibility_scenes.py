@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from raypath.simulator.scene.shapes import quad_mesh
-from tests.helpers import box, scene_of
 from raypath.visibility.raycast import RayCaster
+from tests.helpers import box, scene_of
 
 
 def boxes_in_room():

@@ -13,7 +13,7 @@ def check_geometry_independently(scene, ps, i, tol=1e-6):
     before the receiver).
     """
     n = ps.num_interactions[i]
-    poly = np.concatenate([ps.transmitter[None], ps.vertices[i, :n], ps.receivers[ps.rx[i]][None]])
+    poly = np.concatenate([ps.transmitters, ps.vertices[i, :n], ps.receivers[ps.rx[i]][None]])
     k = np.diff(poly, axis=0)
     length = np.linalg.norm(k, axis=1)
     k = k / length[:, None]
