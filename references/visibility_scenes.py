@@ -12,7 +12,7 @@ import numpy as np
 
 from raypath.simulator.scene.shapes import quad_mesh
 from raypath.visibility.raycast import RayCaster
-from tests.helpers import box, scene_of
+from references.scene_builders import box, scene_of
 
 
 def boxes_in_room():

@@ -10,15 +10,9 @@ find (Sionna's shooting can miss one, see SIONNA.md).
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("cfr_vs_sionna", ROOT / "validation" / "cfr_vs_sionna.py")
-cfr_vs_sionna = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(cfr_vs_sionna)
+from references import sionna_cfr as cfr_vs_sionna
 
 
 @pytest.mark.sionna

@@ -9,7 +9,7 @@ from raypath.simulator.coverage.grid import inside_closed_bodies, plane_grid, po
 from raypath.simulator.coverage.solver import CoverageSolver
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import box_mesh, quad_mesh
-from tests.helpers import street_scene
+from references.scene_builders import street_scene
 
 F = 3.5e9
 LAM = SPEED_OF_LIGHT / F

@@ -12,7 +12,7 @@ from raypath.simulator.coverage.tree import path_tree, resolve_pruning
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import box_mesh, quad_mesh
 from raypath.visibility import compiled
-from tests.helpers import street_scene
+from references.scene_builders import street_scene
 
 F = 3.5e9
 LAM = SPEED_OF_LIGHT / F

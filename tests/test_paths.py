@@ -413,7 +413,7 @@ def test_no_path_slips_through_the_foot_of_a_wall():
     block's wall foot (the image method puts it on the line where the ground meets the
     wall): the path would enter the block through that line; the chord test at the
     interaction point blocks it. Without transmissions nothing reaches the inside."""
-    from tests.helpers import street_scene
+    from references.scene_builders import street_scene
 
     scene = street_scene()
     tx = np.array([-20.0, -1.0, 6.0])

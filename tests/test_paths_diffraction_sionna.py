@@ -10,16 +10,9 @@ Sionna misses. The cases are those of ``validation/diffraction_vs_sionna.py``.
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location(
-    "diffraction_vs_sionna", ROOT / "validation" / "diffraction_vs_sionna.py")
-dvs = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(dvs)
+from references import sionna_diffraction as dvs
 
 
 @pytest.mark.sionna

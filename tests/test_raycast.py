@@ -5,7 +5,7 @@ import pytest
 
 from raypath.simulator.io.scenes import load_scene
 from raypath.visibility.raycast import RayCaster
-from tests.helpers import box, grid_plane, scene_of, subdivided_box
+from references.scene_builders import box, grid_plane, scene_of
 
 
 def _edge_distance(caster, tri, points):

@@ -6,7 +6,7 @@ import pytest
 from raypath.physics.materials import get_material
 from raypath.simulator.errors import SceneError
 from raypath.simulator.scene.model import MeshObject, SceneLimits, build_scene
-from tests.helpers import box, grid_plane, scene_of, subdivided_box
+from references.scene_builders import box, grid_plane, scene_of, subdivided_box
 
 
 def test_box_has_six_faces_and_twelve_convex_wedges():

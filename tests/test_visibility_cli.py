@@ -12,7 +12,7 @@ from raypath.cli.app import app
 from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.io.visibility_cache import cached_graph, graph_key, load_graph, save_graph
 from raypath.visibility.graph import GraphOptions, build_graph
-from tests.helpers import box, scene_of
+from references.scene_builders import box, scene_of
 
 runner = CliRunner()
 

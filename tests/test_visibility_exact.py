@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from raypath.simulator.scene.shapes import quad_mesh
 from raypath.visibility.exact import (ExactOptions, Halfspace, Status, VisibilityScene,
                                       pair_visibility, point_visibility)
+from references.scene_builders import box, scene_of
 from references.visibility_scenes import (closed_slit, crossing_planes, nearly_coplanar,
                                           numpy_caster, slit, wall_with_window)
-from tests.helpers import box, scene_of
 
 
 def _free(scene, seg, fa=-1, fb=-1):

@@ -297,8 +297,8 @@ def report(result: dict) -> None:
         lad = result["ladder"]
         print(f"\n{SCENE}: depth {DEPTH}, 90 x 60 cells of {CELL} m; Sionna reference "
               f"{lad['sionna_reference']} rays; raypath reference points k=8")
-        print(f"| tool | setting | timing | time [s] | tree reused [s] | RMSE vs Sionna ref [dB] "
-              f"| RMSE vs raypath k=8 [dB] | cells |")
+        print("| tool | setting | timing | time [s] | tree reused [s] | RMSE vs Sionna ref [dB] "
+              "| RMSE vs raypath k=8 [dB] | cells |")
         for r in lad["rows"]:
             print(f"| {r['tool']} | {r['setting']} | {r['kind']} | {r['seconds']:.2f} | "
                   f"{r.get('seconds_tree_reused', float('nan')):.2f} | "

@@ -1,4 +1,4 @@
-"""Small mesh builders for tests."""
+"""Small scene builders (boxes, quads, a street of blocks) for tests and references."""
 
 from __future__ import annotations
 

@@ -1,0 +1,111 @@
+"""Results on the shipped scenes are those of the code before the package restructuring.
+
+tests/data/golden/ holds the files the CLI wrote on these commands before the engine
+moved into the ``raypath`` package (December 2026): path sets, exact area-averaged
+maps, a seeded Monte-Carlo impulse response, a wideband CFR and a tunnel run. The
+commands are run again here and every array is compared: integer, boolean and
+string arrays exactly, floating-point arrays to 1e-12 relative (on the machine that
+made them they were identical bit for bit; other CPUs may round transcendental
+functions differently in the last place).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+GOLDEN = Path(__file__).resolve().parent / "data" / "golden"
+RAYPATH = str(Path(sys.executable).parent / "raypath")
+
+CASES = {
+    "paths_office.npz": ["paths", "office", "--max-reflections", "2", "--max-transmissions", "1"],
+    "paths_street_diffraction.npz": ["paths", "street_canyon", "--max-reflections", "2",
+                                     "--max-diffractions", "1", "--max-depth", "3"],
+    "paths_two_rooms_graph.npz": ["paths", "two_rooms", "--max-reflections", "3",
+                                  "--max-transmissions", "2", "--pruning", "graph"],
+    "coverage_street_area.npz": ["coverage", "street_canyon", "--tx=-60,0,8", "--frequency",
+                                 "3.5e9", "--height", "1.5", "--cell", "2",
+                                 "--max-reflections", "3", "--cell-average", "area",
+                                 "--sub-samples", "4"],
+    "coverage_office_area.npz": ["coverage", "office", "--tx=4,3,2.7", "--frequency", "2.4e9",
+                                 "--height", "1.0", "--cell", "0.5", "--max-reflections", "2",
+                                 "--max-transmissions", "1", "--cell-average", "area"],
+    "ir_barry_a.npz": ["ir", "barry1993_a", "--paths", "20000", "--seed", "7", "--bounces", "3",
+                       "--no-png"],
+    "cfr_two_rooms.npz": ["cir", "two_rooms", "--tx", "2,2,1.5", "--rx", "4,1,1.5", "--rx",
+                          "8,2.5,1.5", "--band", "1e9:6e9", "--points", "1024", "--pulse",
+                          "gaussian", "--max-reflections", "2", "--max-transmissions", "1"],
+    "tunnel_rect_axis_power.csv": ["tunnel", "tunnel_straight_rect", "--frequency", "9e8",
+                                   "--tx", "5,0,1.5", "--rx-line", "20,0,1.5:200,0,1.5:10",
+                                   "--max-reflections", "8", "--rays", "20000", "--cone", "30",
+                                   "--polarization", "V"],
+}
+"""Golden file -> the CLI command that wrote it (its output option is added below)."""
+
+OUTPUT = {"coverage_street_area.npz": "coverage.npz", "coverage_office_area.npz": "coverage.npz",
+          "ir_barry_a.npz": "h.npz", "cfr_two_rooms.npz": "cfr.npz",
+          "tunnel_rect_axis_power.csv": "axis_power.csv"}
+"""Files written into an output folder (the others are written to the --out file)."""
+
+RENAMED = {"transmitter": "transmitters"}
+"""npz keys renamed with the result fields (same values)."""
+
+
+def _run(name: str, tmp_path: Path) -> Path:
+    out = tmp_path / (name if name not in OUTPUT else "out")
+    env_cache = {"RAYPATH_CACHE_DIR": str(tmp_path / "cache")}
+    proc = subprocess.run([RAYPATH, *CASES[name], "--out", str(out)], capture_output=True,
+                          text=True, env={**os.environ, **env_cache}, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return out / OUTPUT[name] if name in OUTPUT else out
+
+
+VARIABLE = re.compile(r"(seconds|_s$|time|per_second|version|cache|file)", re.I)
+"""Metadata keys that vary from run to run (timings) or with the environment."""
+
+
+def _stable(doc):
+    if isinstance(doc, dict):
+        return {k: _stable(v) for k, v in doc.items() if not VARIABLE.search(k)}
+    if isinstance(doc, list):
+        return [_stable(v) for v in doc]
+    return doc
+
+
+def _same(key: str, old: np.ndarray, new: np.ndarray) -> None:
+    if old.dtype.kind in "US" and old.ndim == 0 and str(old).startswith(("{", "[")):
+        assert _stable(json.loads(str(new))) == _stable(json.loads(str(old))), key
+        return
+    assert old.shape == new.shape, key
+    if old.dtype.kind in "fc":
+        np.testing.assert_allclose(new, old, rtol=1e-12, atol=0, err_msg=key)
+        assert np.array_equal(np.isnan(new), np.isnan(old)), key
+    else:
+        np.testing.assert_array_equal(new, old, err_msg=key)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_shipped_scene_results_are_unchanged(name, tmp_path):
+    got = _run(name, tmp_path)
+    if name.endswith(".csv"):
+        old = list(csv.reader((GOLDEN / name).read_text().splitlines()))
+        new = list(csv.reader(got.read_text().splitlines()))
+        assert old[0] == new[0] and len(old) == len(new)
+        for a, b in zip(old[1:], new[1:]):
+            np.testing.assert_allclose([float(x) for x in b if x], [float(x) for x in a if x],
+                                       rtol=1e-9)
+        return
+    with np.load(GOLDEN / name) as old, np.load(got) as new:
+        keys = {RENAMED.get(k, k) for k in old.files}
+        assert keys == set(new.files)
+        for k in old.files:
+            value = old[k] if k not in RENAMED else old[k].reshape(new[RENAMED[k]].shape)
+            _same(k, value, new[RENAMED.get(k, k)])
