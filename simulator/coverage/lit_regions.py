@@ -214,16 +214,9 @@ def _beam_boxes(planes, nplanes, set_inv, set_b, slack, pad, limit, out_box, out
     corners = np.empty((8, 3))
     pts = np.empty((8 + 28, 3))
     val = np.empty(8)
-    lo_a = np.empty(2)
-    lo_g = np.empty(2)
-    hi_a = np.empty(2)
-    hi_g = np.empty(2)
-    n_lo = np.empty(2, dtype=np.int64)
-    n_hi = np.empty(2, dtype=np.int64)
+    lines = np.empty((4, 2))          # rows: lo alpha, lo gamma, hi alpha, hi gamma (x, y)
     box_lo = np.empty(3)
     box_hi = np.empty(3)
-    lo = np.empty(3)
-    hi = np.empty(3)
     for s in range(planes.shape[0]):
         out_state[s] = 0
         sigma = planes[s, 4, 2]
@@ -231,58 +224,13 @@ def _beam_boxes(planes, nplanes, set_inv, set_b, slack, pad, limit, out_box, out
                 (sigma != 1.0 and sigma != -1.0)):
             continue
         z_b = sigma * (planes[s, 4, 3] - slack)
-        # lines x = alpha + gamma z (x-planes) and y = alpha + gamma z (y-planes)
-        n_lo[:] = 0
-        n_hi[:] = 0
-        good = True
-        for e in range(4):
-            px = planes[s, e, 0]
-            py = planes[s, e, 1]
-            pz = planes[s, e, 2]
-            d = planes[s, e, 3] - slack
-            if py == 0.0 and px != 0.0:
-                ax = 0
-                pa = px
-            elif px == 0.0 and py != 0.0:
-                ax = 1
-                pa = py
-            else:
-                good = False
-                break
-            if pa > 0.0:
-                lo_a[ax] = d / pa
-                lo_g[ax] = -pz / pa
-                n_lo[ax] += 1
-            else:
-                hi_a[ax] = d / pa
-                hi_g[ax] = -pz / pa
-                n_hi[ax] += 1
-        if not good or n_lo[0] != 1 or n_hi[0] != 1 or n_lo[1] != 1 or n_hi[1] != 1:
+        if not _cone_lines(planes, s, slack, lines):
             continue
-        # distance from the base, towards the apex (direction sigma), where a width closes
-        reach = np.inf
-        for ax in range(2):
-            w_b = (hi_a[ax] + hi_g[ax] * z_b) - (lo_a[ax] + lo_g[ax] * z_b)
-            beta = hi_g[ax] - lo_g[ax]
-            if not (w_b > 0.0) or not (beta * sigma < 0.0) or \
-                    abs(beta) <= 1e-6 * (abs(hi_g[ax]) + abs(lo_g[ax])):
-                good = False
-                break
-            # w_b and beta as computed, widened by bounds on their rounding errors
-            w_err = 1e-14 * (abs(hi_a[ax]) + abs(lo_a[ax])
-                             + (abs(hi_g[ax]) + abs(lo_g[ax])) * abs(z_b))
-            reach = min(reach, (w_b + w_err) / (abs(beta) * (1.0 - 1e-9)))
-        if not good:
+        reach = _closing_reach(lines, z_b, sigma)
+        if reach < 0.0:
             continue
         reach = reach + slack
-        z_f = z_b + sigma * reach
-        for c in range(8):
-            z = z_b if c < 4 else z_f
-            k = c % 4
-            corners[c, 0] = (hi_a[0] + hi_g[0] * z) if (k == 1 or k == 2) else \
-                (lo_a[0] + lo_g[0] * z)
-            corners[c, 1] = (hi_a[1] + hi_g[1] * z) if k >= 2 else (lo_a[1] + lo_g[1] * z)
-            corners[c, 2] = z
+        _solid_corners(lines, z_b, z_b + sigma * reach, corners)
         big = reach > limit
         for c in range(8):
             for i in range(3):
@@ -295,46 +243,11 @@ def _beam_boxes(planes, nplanes, set_inv, set_b, slack, pad, limit, out_box, out
         n_ord = nplanes[s] - 5
         empty = False
         for h in range(max(n_ord, 1)):
-            m = 0
-            if n_ord == 0:
-                for c in range(8):
-                    for i in range(3):
-                        pts[m, i] = corners[c, i]
-                    m += 1
-            else:
-                px = planes[s, 5 + h, 0]
-                py = planes[s, 5 + h, 1]
-                pz = planes[s, 5 + h, 2]
-                d = planes[s, 5 + h, 3] - slack
-                for c in range(8):
-                    val[c] = px * corners[c, 0] + py * corners[c, 1] + pz * corners[c, 2] - d
-                    if val[c] > 0.0:
-                        for i in range(3):
-                            pts[m, i] = corners[c, i]
-                        m += 1
-                for c in range(8):
-                    for c2 in range(c + 1, 8):
-                        if (val[c] > 0.0) != (val[c2] > 0.0):
-                            t = val[c] / (val[c] - val[c2])
-                            for i in range(3):
-                                pts[m, i] = corners[c, i] + t * (corners[c2, i] - corners[c, i])
-                            m += 1
+            m = _cut_points(planes, s, h, n_ord, slack, corners, val, pts)
             if m == 0:
                 empty = True
                 break
-            lo[:] = np.inf
-            hi[:] = -np.inf
-            for v in range(m):
-                for r in range(3):
-                    # x_real = A^-1 (x - b)
-                    x = (set_inv[s, r, 0] * (pts[v, 0] - set_b[s, 0])
-                         + set_inv[s, r, 1] * (pts[v, 1] - set_b[s, 1])
-                         + set_inv[s, r, 2] * (pts[v, 2] - set_b[s, 2]))
-                    lo[r] = min(lo[r], x)
-                    hi[r] = max(hi[r], x)
-            for r in range(3):
-                box_lo[r] = max(box_lo[r], lo[r])
-                box_hi[r] = min(box_hi[r], hi[r])
+            _intersect_real_box(pts, m, set_inv, set_b, s, box_lo, box_hi)
         if empty:
             out_state[s] = 2
             continue
@@ -342,6 +255,127 @@ def _beam_boxes(planes, nplanes, set_inv, set_b, slack, pad, limit, out_box, out
             out_box[s, r] = box_lo[r] - pad
             out_box[s, 3 + r] = box_hi[r] + pad
         out_state[s] = 1
+
+
+@jit
+def _cone_lines(planes, s, slack, lines):
+    """The cone sides of set ``s`` (planes 0-3, each with a zero x or y component, d
+    lowered by ``slack``) as lines ``x = alpha + gamma z`` and ``y = alpha + gamma z``
+    into ``lines`` (lo alpha, lo gamma, hi alpha, hi gamma per axis); False for any
+    other layout (not exactly one lower and one upper side per axis)."""
+    n_lo_x = 0
+    n_hi_x = 0
+    n_lo_y = 0
+    n_hi_y = 0
+    for e in range(4):
+        px = planes[s, e, 0]
+        py = planes[s, e, 1]
+        pz = planes[s, e, 2]
+        d = planes[s, e, 3] - slack
+        if py == 0.0 and px != 0.0:
+            ax = 0
+            pa = px
+        elif px == 0.0 and py != 0.0:
+            ax = 1
+            pa = py
+        else:
+            return False
+        if pa > 0.0:
+            lines[0, ax] = d / pa
+            lines[1, ax] = -pz / pa
+            if ax == 0:
+                n_lo_x += 1
+            else:
+                n_lo_y += 1
+        else:
+            lines[2, ax] = d / pa
+            lines[3, ax] = -pz / pa
+            if ax == 0:
+                n_hi_x += 1
+            else:
+                n_hi_y += 1
+    return n_lo_x == 1 and n_hi_x == 1 and n_lo_y == 1 and n_hi_y == 1
+
+
+@jit
+def _closing_reach(lines, z_b, sigma):
+    """Distance from the base ``z_b`` towards the apex (direction ``sigma``) where the
+    first width of the cone's cross-section closes, widened by bounds on the rounding of
+    the widths and slopes; -1 where the closing is ill-conditioned (a width that does not
+    shrink towards the apex, or slopes nearly equal)."""
+    reach = np.inf
+    for ax in range(2):
+        lo_a, lo_g, hi_a, hi_g = lines[0, ax], lines[1, ax], lines[2, ax], lines[3, ax]
+        w_b = (hi_a + hi_g * z_b) - (lo_a + lo_g * z_b)
+        beta = hi_g - lo_g
+        if not (w_b > 0.0) or not (beta * sigma < 0.0) or \
+                abs(beta) <= 1e-6 * (abs(hi_g) + abs(lo_g)):
+            return -1.0
+        w_err = 1e-14 * (abs(hi_a) + abs(lo_a) + (abs(hi_g) + abs(lo_g)) * abs(z_b))
+        reach = min(reach, (w_b + w_err) / (abs(beta) * (1.0 - 1e-9)))
+    return reach
+
+
+@jit
+def _solid_corners(lines, z_b, z_f, corners):
+    """The 8 corners of the solid: the cross-section boxes at ``z_b`` (0-3) and ``z_f`` (4-7)."""
+    for c in range(8):
+        z = z_b if c < 4 else z_f
+        k = c % 4
+        corners[c, 0] = (lines[2, 0] + lines[3, 0] * z) if (k == 1 or k == 2) else \
+            (lines[0, 0] + lines[1, 0] * z)
+        corners[c, 1] = (lines[2, 1] + lines[3, 1] * z) if k >= 2 else \
+            (lines[0, 1] + lines[1, 1] * z)
+        corners[c, 2] = z
+
+
+@jit
+def _cut_points(planes, s, h, n_ord, slack, corners, val, pts):
+    """Vertices of the solid cut by ordering half-space ``h`` of set ``s`` (all 8 corners
+    when the set has none): the corners inside and the crossings of the plane by the 28
+    corner pairs, written to ``pts``; returns their count."""
+    m = 0
+    if n_ord == 0:
+        for c in range(8):
+            for i in range(3):
+                pts[m, i] = corners[c, i]
+            m += 1
+        return m
+    px = planes[s, 5 + h, 0]
+    py = planes[s, 5 + h, 1]
+    pz = planes[s, 5 + h, 2]
+    d = planes[s, 5 + h, 3] - slack
+    for c in range(8):
+        val[c] = px * corners[c, 0] + py * corners[c, 1] + pz * corners[c, 2] - d
+        if val[c] > 0.0:
+            for i in range(3):
+                pts[m, i] = corners[c, i]
+            m += 1
+    for c in range(8):
+        for c2 in range(c + 1, 8):
+            if (val[c] > 0.0) != (val[c2] > 0.0):
+                t = val[c] / (val[c] - val[c2])
+                for i in range(3):
+                    pts[m, i] = corners[c, i] + t * (corners[c2, i] - corners[c, i])
+                m += 1
+    return m
+
+
+@jit
+def _intersect_real_box(pts, m, set_inv, set_b, s, box_lo, box_hi):
+    """Shrink ``box_lo``/``box_hi`` to the real-frame box (``x_real = A^-1 (x - b)``) of
+    ``pts[:m]``."""
+    for r in range(3):
+        lo = np.inf
+        hi = -np.inf
+        for v in range(m):
+            x = (set_inv[s, r, 0] * (pts[v, 0] - set_b[s, 0])
+                 + set_inv[s, r, 1] * (pts[v, 1] - set_b[s, 1])
+                 + set_inv[s, r, 2] * (pts[v, 2] - set_b[s, 2]))
+            lo = min(lo, x)
+            hi = max(hi, x)
+        box_lo[r] = max(box_lo[r], lo)
+        box_hi[r] = min(box_hi[r], hi)
 
 
 @jit
@@ -841,97 +875,22 @@ def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: Flo
     if not len(live):
         return result, degenerate
     faces, types, apex = faces[live], types[live], apex[live]
-    n_l = len(live)
     clock = [time.perf_counter()]
     a, b = unfolding_maps(normal, offset, faces, types)
     nn, dd = _unfolded_planes(normal, offset, faces, a, b)
-    full_rect = np.broadcast_to(np.asarray(rect, float), (n_l, 4))
-    window = np.full(n_l, shapely.box(*rect), dtype=object)
-    # Windows: piece jobs per (candidate, k).
-    if j:
-        cone = _cone_planes(apex, full_rect, height, margin)
-        planes = np.zeros((n_l * j, MAX_PLANES, 4))
-        nplanes = np.full(n_l * j, 5, dtype=np.int64)
-        set_a = np.empty((n_l * j, 3, 3))
-        set_b = np.empty((n_l * j, 3))
-        set_apex = np.repeat(apex, j, axis=0)
-        for k in range(j):
-            sets = np.arange(n_l) * j + k
-            planes[sets, :5] = cone
-            set_a[sets] = a[:, k + 1]
-            set_b[sets] = b[:, k + 1]
-            if k:
-                planes[sets, 5] = _half_space(nn[:, k - 1], dd[:, k - 1], apex, True, margin)
-                nplanes[sets] = 6
-        f_of_set = faces.reshape(-1)
-        n_pieces = pieces.face_start[f_of_set + 1] - pieces.face_start[f_of_set]
-        job_set = np.repeat(np.arange(n_l * j), n_pieces)
-        job_piece = (np.repeat(pieces.face_start[f_of_set], n_pieces)
-                     + np.arange(len(job_set)) - np.repeat(np.cumsum(n_pieces) - n_pieces,
-                                                           n_pieces))
-        xy, cnt = _run_jobs(pieces, job_piece, job_set, set_a, set_b, planes, nplanes,
-                            set_apex, height)
-        geoms, idx = _polygons(xy, cnt, tiny)
-        owner = job_set[idx]
-        per_set = np.full(n_l * j, None, dtype=object)
-        uniq, first, counts = np.unique(owner, return_index=True, return_counts=True)
-        single = counts == 1
-        per_set[uniq[single]] = geoms[first[single]]
-        for s, f0, m in zip(uniq[~single], first[~single], counts[~single]):
-            per_set[s] = shapely.union_all(geoms[f0:f0 + m])
-        per_set = per_set.reshape(n_l, j)
-        dark = np.array([[g is None for g in row] for row in per_set], dtype=bool).any(axis=1)
-        for k in range(j):
-            ok = ~dark
-            window[ok] = shapely.intersection(window[ok], per_set[ok, k])
-        window[dark] = shapely.Polygon()
+    window = _windows(pieces, faces, apex, a, b, nn, dd, rect, height, margin, tiny)
     alive = np.flatnonzero(~shapely.is_empty(window) & (shapely.area(window) > tiny))
     if not len(alive):
         result[live] = window
         return result, degenerate
-    # Occluders: piece jobs per (candidate, segment), culled by the cone through the
-    # window's bounding box.
     clock.append(time.perf_counter())
     bounds = shapely.bounds(window[alive])
-    cone = _cone_planes(apex[alive], bounds + np.array([-1, -1, 1, 1]) * margin, height,
-                        margin)
-    n_a = len(alive)
-    n_s = n_a * (j + 1)
-    planes = np.zeros((n_s, MAX_PLANES, 4))
-    nplanes = np.full(n_s, 5, dtype=np.int64)
-    set_a = np.empty((n_s, 3, 3))
-    set_b = np.empty((n_s, 3))
-    set_apex = np.repeat(apex[alive], j + 1, axis=0)
-    for s in range(j + 1):
-        sets = np.arange(n_a) * (j + 1) + s
-        planes[sets, :5] = cone
-        set_a[sets] = a[alive, s]
-        set_b[sets] = b[alive, s]
-        extra = 5
-        if s >= 1:
-            planes[sets, extra] = _half_space(nn[alive, s - 1], dd[alive, s - 1], apex[alive],
-                                              True, margin)
-            extra += 1
-        if s < j:
-            planes[sets, extra] = _half_space(nn[alive, s], dd[alive, s], apex[alive], False,
-                                              margin)
-            extra += 1
-        nplanes[sets] = extra
-    f_pad = np.concatenate([np.full((n_a, 1), -1), faces[alive], np.full((n_a, 1), -1)], axis=1)
-    own_lo = np.ascontiguousarray(f_pad[:, :-1]).reshape(-1)      # set c (j + 1) + s: f_s
-    own_hi = np.ascontiguousarray(f_pad[:, 1:]).reshape(-1)       # and f_{s+1}
-    found = []
-    for job_set, job_piece in _occluder_jobs(pieces, planes, nplanes, set_a, set_b, own_lo,
-                                             own_hi, scale, CULL if cull is None else cull,
-                                             stats):
-        xy, cnt = _run_jobs(pieces, job_piece, job_set, set_a, set_b, planes, nplanes,
-                            set_apex, height)
-        found.append((xy, cnt[cnt >= 3], job_set[cnt >= 3] // (j + 1)))
+    shadows = _occluder_shadows(pieces, faces[alive], apex[alive], a[alive], b[alive],
+                                nn[alive], dd[alive], bounds, height, margin, scale,
+                                CULL if cull is None else cull, stats)
     clock.append(time.perf_counter())
-    if found:
-        xy = np.concatenate([f[0] for f in found])
-        count = np.concatenate([f[1] for f in found])
-        owner = np.concatenate([f[2] for f in found])
+    if shadows is not None:
+        xy, count, owner = shadows
         window[alive] = _subtract_shadows(window[alive], xy, count, owner, bounds, tiny, stats)
     result[live] = window
     clock.append(time.perf_counter())
@@ -940,6 +899,115 @@ def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: Flo
                                 clock[:-1], clock[1:]):
             stats[name] = stats.get(name, 0.0) + t1 - t0
     return result, degenerate
+
+
+def _windows(pieces: Pieces, faces: IntArray, apex: FloatArray, a: FloatArray, b: FloatArray,
+             nn: FloatArray, dd: FloatArray, rect: tuple[float, float, float, float],
+             height: float, margin: float, tiny: float) -> np.ndarray:
+    """The window of each candidate (C,) on the plane: its faces unfolded into the last
+    segment's frame, each clipped beyond the previous one's plane, projected from the
+    final image ``apex`` (C, 3) and intersected (the map rectangle for line of sight)."""
+    import shapely
+
+    n_l, j = faces.shape
+    window = np.full(n_l, shapely.box(*rect), dtype=object)
+    if not j:
+        return window
+    full_rect = np.broadcast_to(np.asarray(rect, float), (n_l, 4))
+    cone = _cone_planes(apex, full_rect, height, margin)
+    planes = np.zeros((n_l * j, MAX_PLANES, 4))
+    nplanes = np.full(n_l * j, 5, dtype=np.int64)
+    set_a = np.empty((n_l * j, 3, 3))
+    set_b = np.empty((n_l * j, 3))
+    set_apex = np.repeat(apex, j, axis=0)
+    for k in range(j):
+        sets = np.arange(n_l) * j + k
+        planes[sets, :5] = cone
+        set_a[sets] = a[:, k + 1]
+        set_b[sets] = b[:, k + 1]
+        if k:
+            planes[sets, 5] = _half_space(nn[:, k - 1], dd[:, k - 1], apex, True, margin)
+            nplanes[sets] = 6
+    f_of_set = faces.reshape(-1)
+    n_pieces = pieces.face_start[f_of_set + 1] - pieces.face_start[f_of_set]
+    job_set = np.repeat(np.arange(n_l * j), n_pieces)
+    job_piece = (np.repeat(pieces.face_start[f_of_set], n_pieces)
+                 + np.arange(len(job_set)) - np.repeat(np.cumsum(n_pieces) - n_pieces,
+                                                       n_pieces))
+    xy, cnt = _run_jobs(pieces, job_piece, job_set, set_a, set_b, planes, nplanes,
+                        set_apex, height)
+    geoms, idx = _polygons(xy, cnt, tiny)
+    owner = job_set[idx]
+    per_set = np.full(n_l * j, None, dtype=object)
+    uniq, first, counts = np.unique(owner, return_index=True, return_counts=True)
+    single = counts == 1
+    per_set[uniq[single]] = geoms[first[single]]
+    for s, f0, m in zip(uniq[~single], first[~single], counts[~single]):
+        per_set[s] = shapely.union_all(geoms[f0:f0 + m])
+    per_set = per_set.reshape(n_l, j)
+    dark = np.array([[g is None for g in row] for row in per_set], dtype=bool).any(axis=1)
+    for k in range(j):
+        ok = ~dark
+        window[ok] = shapely.intersection(window[ok], per_set[ok, k])
+    window[dark] = shapely.Polygon()
+    return window
+
+
+def _segment_sets(apex: FloatArray, a: FloatArray, b: FloatArray, nn: FloatArray,
+                  dd: FloatArray, bounds: FloatArray, height: float, margin: float):
+    """The clipping sets of every (candidate, segment): the cone from the final image
+    through the window's bounding box, and the planes that bound the segment (between
+    the faces before and after it), with the segment's unfolding map ``x -> A x + b``.
+    Returns ``planes``, ``nplanes``, ``set_a``, ``set_b``, ``set_apex`` of
+    ``C (j + 1)`` sets (set ``c (j + 1) + s`` for segment ``s`` of candidate ``c``)."""
+    n_a, j = nn.shape[0], a.shape[1] - 1
+    cone = _cone_planes(apex, bounds + np.array([-1, -1, 1, 1]) * margin, height, margin)
+    n_s = n_a * (j + 1)
+    planes = np.zeros((n_s, MAX_PLANES, 4))
+    nplanes = np.full(n_s, 5, dtype=np.int64)
+    set_a = np.empty((n_s, 3, 3))
+    set_b = np.empty((n_s, 3))
+    set_apex = np.repeat(apex, j + 1, axis=0)
+    for s in range(j + 1):
+        sets = np.arange(n_a) * (j + 1) + s
+        planes[sets, :5] = cone
+        set_a[sets] = a[:, s]
+        set_b[sets] = b[:, s]
+        extra = 5
+        if s >= 1:
+            planes[sets, extra] = _half_space(nn[:, s - 1], dd[:, s - 1], apex, True, margin)
+            extra += 1
+        if s < j:
+            planes[sets, extra] = _half_space(nn[:, s], dd[:, s], apex, False, margin)
+            extra += 1
+        nplanes[sets] = extra
+    return planes, nplanes, set_a, set_b, set_apex
+
+
+def _occluder_shadows(pieces: Pieces, faces: IntArray, apex: FloatArray, a: FloatArray,
+                      b: FloatArray, nn: FloatArray, dd: FloatArray, bounds: FloatArray,
+                      height: float, margin: float, scale: float, cull: bool,
+                      stats: dict | None):
+    """Shadows on the plane of every scene piece mirrored into each segment's frame and
+    clipped to the segment's set (:func:`_segment_sets`; culled by :func:`_occluder_jobs`):
+    their vertices ``xy`` (M, 2) one polygon after the other, vertex counts and the
+    candidate each belongs to (None when no clipping job ran)."""
+    n_a, j = faces.shape
+    planes, nplanes, set_a, set_b, set_apex = _segment_sets(apex, a, b, nn, dd, bounds,
+                                                            height, margin)
+    f_pad = np.concatenate([np.full((n_a, 1), -1), faces, np.full((n_a, 1), -1)], axis=1)
+    own_lo = np.ascontiguousarray(f_pad[:, :-1]).reshape(-1)      # set c (j + 1) + s: f_s
+    own_hi = np.ascontiguousarray(f_pad[:, 1:]).reshape(-1)       # and f_{s+1}
+    found = []
+    for job_set, job_piece in _occluder_jobs(pieces, planes, nplanes, set_a, set_b, own_lo,
+                                             own_hi, scale, cull, stats):
+        xy, cnt = _run_jobs(pieces, job_piece, job_set, set_a, set_b, planes, nplanes,
+                            set_apex, height)
+        found.append((xy, cnt[cnt >= 3], job_set[cnt >= 3] // (j + 1)))
+    if not found:
+        return None
+    return (np.concatenate([f[0] for f in found]), np.concatenate([f[1] for f in found]),
+            np.concatenate([f[2] for f in found]))
 
 
 SEQUENTIAL_ROUNDS = 1024
