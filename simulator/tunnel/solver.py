@@ -339,98 +339,15 @@ class TunnelSolver:
 
     # -- stage 2 --------------------------------------------------------------------
     def _refine(self, tunnel, tx, rxs, c, stats, axis) -> dict:
+        """Candidates ``c`` refined to exact paths: Levenberg-Marquardt on the launch
+        direction, one candidate per converged direction, validation by free tracing,
+        duplicates merged; the arrays of :class:`TunnelPaths`."""
         m = c["rx"].size
         kmax = max(int(self.max_reflections), 1)
-        d = c["dir"].copy()
         rx = rxs[c["rx"]]
-        seq, order = c["seq"], c["order"]
-        lam = np.full(m, 1e-3)
-        tr = trace_sequence(tunnel, tx, d, seq, order, rx)
-        err = np.where(tr["ok"], np.linalg.norm(tr["err"], axis=1), np.inf)
-        L = np.where(tr["ok"], tr["length"], 1.0)
-        conv = err <= self.tolerance * np.maximum(L, 1.0)
-        active = np.flatnonzero(~conv & np.isfinite(err))
-        J, e = tr["J"], tr["err"]
-        # Steps are taken in (polar angle, azimuth) about the tunnel axis at the
-        # transmitter, not in the tangent plane of the launch direction: near a line
-        # caustic of a cylinder or torus (a receiver close to the image of the source
-        # on the axis) the near-solutions form a ring of launch directions at one polar
-        # angle, a curved valley in tangent-plane coordinates where LM crawls (over 100
-        # iterations within 1 mm of the caustic), and a straight one in these coordinates.
-        b1, b2 = transverse_basis(axis[None, :])
-        b1, b2 = b1[0], b2[0]
-        it = 0
-        while active.size and it < self.max_iterations:
-            it += 1
-            Ja, ea, da = J[active], e[active], d[active]
-            e1, e2 = transverse_basis(da)
-            ct = np.clip(da @ axis, -1.0, 1.0)
-            st = np.sqrt(np.maximum(1.0 - ct * ct, 0.0))
-            phi = np.arctan2(da @ b2, da @ b1)
-            radial = np.cos(phi)[:, None] * b1 + np.sin(phi)[:, None] * b2
-            d_theta = ct[:, None] * radial - st[:, None] * axis
-            d_phi = st[:, None] * (-np.sin(phi)[:, None] * b1 + np.cos(phi)[:, None] * b2)
-            polar = st > 1e-6                      # near the axis: tangent-plane steps
-            t1 = np.where(polar[:, None], d_theta, e1)
-            t2 = np.where(polar[:, None], d_phi, e2)
-            # Jacobian with respect to the step coordinates: J (e-basis) times the
-            # components of the coordinate tangents on (e1, e2)
-            c10 = np.einsum("ij,ij->i", e1, t1)
-            c20 = np.einsum("ij,ij->i", e2, t1)
-            c11 = np.einsum("ij,ij->i", e1, t2)
-            c21 = np.einsum("ij,ij->i", e2, t2)
-            g_a = Ja[:, :, 0] * c10[:, None] + Ja[:, :, 1] * c20[:, None]
-            g_b = Ja[:, :, 0] * c11[:, None] + Ja[:, :, 1] * c21[:, None]
-            n00 = np.einsum("ij,ij->i", g_a, g_a)
-            n11 = np.einsum("ij,ij->i", g_b, g_b)
-            n01 = np.einsum("ij,ij->i", g_a, g_b)
-            g0 = np.einsum("ij,ij->i", g_a, ea)
-            g1 = np.einsum("ij,ij->i", g_b, ea)
-            a00 = n00 * (1.0 + lam[active])
-            a11 = n11 * (1.0 + lam[active])
-            det = a00 * a11 - n01 * n01
-            with np.errstate(divide="ignore", invalid="ignore"):
-                du0 = -(a11 * g0 - n01 * g1) / det
-                du1 = -(a00 * g1 - n01 * g0) / det
-            good_step = np.isfinite(du0) & np.isfinite(du1)
-            du0 = np.where(good_step, du0, 0.0)
-            du1 = np.where(good_step, du1, 0.0)
-            th_new = np.arccos(ct) + du0
-            ph_new = phi + du1
-            on_sphere = (np.sin(th_new)[:, None] * (np.cos(ph_new)[:, None] * b1
-                                                     + np.sin(ph_new)[:, None] * b2)
-                         + np.cos(th_new)[:, None] * axis)
-            flat = da + du0[:, None] * e1 + du1[:, None] * e2
-            trial = np.where(polar[:, None], on_sphere, flat)
-            trial[~good_step] = da[~good_step]
-            trial /= np.linalg.norm(trial, axis=1, keepdims=True)
-            tt = trace_sequence(tunnel, tx, trial, seq[active], order[active], rx[active])
-            et = np.where(tt["ok"], np.linalg.norm(tt["err"], axis=1), np.inf)
-            better = (et < err[active]) & good_step
-            acc = active[better]
-            d[acc] = trial[better]
-            err[acc] = et[better]
-            J[acc], e[acc] = tt["J"][better], tt["err"][better]
-            L[acc] = tt["length"][better]
-            lam[acc] *= 0.3
-            lam[active[~better]] *= 10.0
-            conv[acc] = err[acc] <= self.tolerance * np.maximum(L[acc], 1.0)
-            active = active[~conv[active] & (lam[active] < 1e12)]
-        stats["lm_iterations"] = it
-        stats["converged"] = int(conv.sum())
-        stats["not_converged"] = int(m - conv.sum())
-        # Unconverged candidates are dropped. Most stalled far from any path (a ray that
-        # passed the sphere on the wrong side of a caustic, at a saddle of the miss);
-        # those that stopped within 1e-6 L of their receiver may be real paths that the
-        # iteration bound cut off: count them and say so.
-        close = ~conv & (err <= 1e-6 * np.maximum(L, 1.0))
-        stats["not_converged_close"] = int(close.sum())
-        if close.any():
-            stats.setdefault("warnings", []).append(
-                f"{int(close.sum())} candidates stopped within 1e-6 of their length from "
-                f"receivers {sorted(set(int(i) for i in c['rx'][close]))[:10]} without "
-                f"converging in {self.max_iterations} iterations; paths may be missing "
-                f"there (raise max_iterations)")
+        order = c["order"]
+        d, err, J, L, conv = self._levenberg_marquardt(tunnel, tx, rx, c, axis, stats)
+        self._report_unconverged(c, conv, err, L, stats)
         idx = np.flatnonzero(conv)
         # candidates that converged onto the same launch direction are one ray, hence
         # one path: keep one before the (costlier) validation
@@ -453,28 +370,9 @@ class TunnelSolver:
         rx_i = c["rx"][idx]
         length = fin["length"]
         # 4. merge duplicates
-        h1, h2 = h1_all[idx].view(np.int64), h2_all[idx].view(np.int64)
-        srt = np.lexsort((length, h2, h1, order[idx], rx_i))
-        keep = np.ones(srt.size, dtype=bool)
-        same = (rx_i[srt][1:] == rx_i[srt][:-1]) & (h1[srt][1:] == h1[srt][:-1]) & \
-            (h2[srt][1:] == h2[srt][:-1]) & (order[idx][srt][1:] == order[idx][srt][:-1])
-        close = np.diff(length[srt]) <= self.merge_tolerance_m
-        # ... and leave in nearly the same direction: within a few micrometres of a line
-        # caustic two distinct rays (on either side of the axis) have equal lengths to
-        # well below the merge tolerance
-        # (the converged band of directions is tolerance * L / sigma_min wide, sigma_min
-        # the smallest singular value of the miss Jacobian: wide right at a caustic)
-        dl = d[idx][srt]
-        band = self.tolerance * np.maximum(L[idx][srt], 1.0) / np.maximum(_sigma_min(J[idx][srt]),
-                                                                           1e-300)
-        band = np.maximum(1e-5, 3.0 * np.maximum(band[1:], band[:-1]))
-        close &= np.linalg.norm(dl[1:] - dl[:-1], axis=1) <= band
-        # a run of near-equal lengths collapses onto its first member
-        keep[1:] = ~(same & close)
-        stats["merged_duplicates"] = int((~keep).sum())
-        sel = srt[keep]
-        final = np.lexsort((length[sel], rx_i[sel]))
-        sel = sel[final]
+        sel = self._merge_duplicates(rx_i, h1_all[idx].view(np.int64),
+                                     h2_all[idx].view(np.int64), order[idx], length, d[idx],
+                                     L[idx], J[idx], stats)
         stats["paths"] = int(sel.size)
         k = max(int(order[idx].max(initial=0)), 1) if idx.size else 1
         return {"rx": rx_i[sel], "num_interactions": order[idx][sel],
@@ -484,6 +382,84 @@ class TunnelSolver:
                 "d_launch": d[idx][sel], "d_arrival": fin["d_last"][sel],
                 "length_m": length[sel], "tube_det": fin["det"][sel],
                 "caustics": fin["caustics"][sel]}
+
+    def _levenberg_marquardt(self, tunnel, tx, rx, c, axis, stats):
+        """Launch directions ``d`` (m, 3) that send each candidate's reflection sequence
+        through its receiver: damped Gauss-Newton steps (:func:`_lm_step`), accepted when
+        the miss shrinks. Returns ``d``, the miss ``err`` [m], its Jacobian ``J``, the
+        path lengths ``L`` [m] and the converged mask."""
+        m = c["rx"].size
+        d = c["dir"].copy()
+        seq, order = c["seq"], c["order"]
+        lam = np.full(m, 1e-3)
+        tr = trace_sequence(tunnel, tx, d, seq, order, rx)
+        err = np.where(tr["ok"], np.linalg.norm(tr["err"], axis=1), np.inf)
+        L = np.where(tr["ok"], tr["length"], 1.0)
+        conv = err <= self.tolerance * np.maximum(L, 1.0)
+        active = np.flatnonzero(~conv & np.isfinite(err))
+        J, e = tr["J"], tr["err"]
+        b1, b2 = transverse_basis(axis[None, :])
+        b1, b2 = b1[0], b2[0]
+        it = 0
+        while active.size and it < self.max_iterations:
+            it += 1
+            trial, good_step = _lm_step(J[active], e[active], d[active], lam[active], axis,
+                                        b1, b2)
+            tt = trace_sequence(tunnel, tx, trial, seq[active], order[active], rx[active])
+            et = np.where(tt["ok"], np.linalg.norm(tt["err"], axis=1), np.inf)
+            better = (et < err[active]) & good_step
+            acc = active[better]
+            d[acc] = trial[better]
+            err[acc] = et[better]
+            J[acc], e[acc] = tt["J"][better], tt["err"][better]
+            L[acc] = tt["length"][better]
+            lam[acc] *= 0.3
+            lam[active[~better]] *= 10.0
+            conv[acc] = err[acc] <= self.tolerance * np.maximum(L[acc], 1.0)
+            active = active[~conv[active] & (lam[active] < 1e12)]
+        stats["lm_iterations"] = it
+        stats["converged"] = int(conv.sum())
+        stats["not_converged"] = int(m - conv.sum())
+        return d, err, J, L, conv
+
+    def _report_unconverged(self, c, conv, err, L, stats) -> None:
+        """Unconverged candidates are dropped. Most stalled far from any path (a ray that
+        passed the sphere on the wrong side of a caustic, at a saddle of the miss); those
+        that stopped within 1e-6 L of their receiver may be real paths that the iteration
+        bound cut off: count them and say so."""
+        close = ~conv & (err <= 1e-6 * np.maximum(L, 1.0))
+        stats["not_converged_close"] = int(close.sum())
+        if close.any():
+            stats.setdefault("warnings", []).append(
+                f"{int(close.sum())} candidates stopped within 1e-6 of their length from "
+                f"receivers {sorted(set(int(i) for i in c['rx'][close]))[:10]} without "
+                f"converging in {self.max_iterations} iterations; paths may be missing "
+                f"there (raise max_iterations)")
+
+    def _merge_duplicates(self, rx_i, h1, h2, order, length, d, L, J, stats) -> np.ndarray:
+        """Indices of the distinct paths, sorted by receiver then length: paths of one
+        receiver with the same sequence (hashes ``h1``, ``h2``), lengths within
+        ``merge_tolerance_m`` and launch directions within the converged band are one."""
+        srt = np.lexsort((length, h2, h1, order, rx_i))
+        keep = np.ones(srt.size, dtype=bool)
+        same = (rx_i[srt][1:] == rx_i[srt][:-1]) & (h1[srt][1:] == h1[srt][:-1]) & \
+            (h2[srt][1:] == h2[srt][:-1]) & (order[srt][1:] == order[srt][:-1])
+        close = np.diff(length[srt]) <= self.merge_tolerance_m
+        # ... and leave in nearly the same direction: within a few micrometres of a line
+        # caustic two distinct rays (on either side of the axis) have equal lengths to
+        # well below the merge tolerance
+        # (the converged band of directions is tolerance * L / sigma_min wide, sigma_min
+        # the smallest singular value of the miss Jacobian: wide right at a caustic)
+        dl = d[srt]
+        band = self.tolerance * np.maximum(L[srt], 1.0) / np.maximum(_sigma_min(J[srt]),
+                                                                     1e-300)
+        band = np.maximum(1e-5, 3.0 * np.maximum(band[1:], band[:-1]))
+        close &= np.linalg.norm(dl[1:] - dl[:-1], axis=1) <= band
+        # a run of near-equal lengths collapses onto its first member
+        keep[1:] = ~(same & close)
+        stats["merged_duplicates"] = int((~keep).sum())
+        sel = srt[keep]
+        return sel[np.lexsort((length[sel], rx_i[sel]))]
 
     def _validate(self, tunnel, tx, rx, d, order, L) -> tuple[np.ndarray, np.ndarray,
                                                               np.ndarray, np.ndarray]:
@@ -520,6 +496,63 @@ class TunnelSolver:
             trace_free(tunnel, tx, d, order.astype(np.int64), on_segment, history=history)
         return ok, history, h1, h2
 
+
+
+def _lm_step(Ja, ea, da, lam, axis, b1, b2):
+    """One damped Gauss-Newton step of the launch directions ``da`` (n, 3) from the miss
+    ``ea`` (n, 2) and its Jacobian ``Ja`` (n, 2, 2) on the (e1, e2) basis of each
+    direction, with damping ``lam`` (n,). Returns the trial directions and whether the
+    step was finite.
+
+    Steps are taken in (polar angle, azimuth) about the tunnel axis at the transmitter,
+    not in the tangent plane of the launch direction: near a line caustic of a cylinder
+    or torus (a receiver close to the image of the source on the axis) the
+    near-solutions form a ring of launch directions at one polar angle, a curved valley
+    in tangent-plane coordinates where LM crawls (over 100 iterations within 1 mm of
+    the caustic), and a straight one in these coordinates.
+    """
+    e1, e2 = transverse_basis(da)
+    ct = np.clip(da @ axis, -1.0, 1.0)
+    st = np.sqrt(np.maximum(1.0 - ct * ct, 0.0))
+    phi = np.arctan2(da @ b2, da @ b1)
+    radial = np.cos(phi)[:, None] * b1 + np.sin(phi)[:, None] * b2
+    d_theta = ct[:, None] * radial - st[:, None] * axis
+    d_phi = st[:, None] * (-np.sin(phi)[:, None] * b1 + np.cos(phi)[:, None] * b2)
+    polar = st > 1e-6                      # near the axis: tangent-plane steps
+    t1 = np.where(polar[:, None], d_theta, e1)
+    t2 = np.where(polar[:, None], d_phi, e2)
+    # Jacobian with respect to the step coordinates: J (e-basis) times the
+    # components of the coordinate tangents on (e1, e2)
+    c10 = np.einsum("ij,ij->i", e1, t1)
+    c20 = np.einsum("ij,ij->i", e2, t1)
+    c11 = np.einsum("ij,ij->i", e1, t2)
+    c21 = np.einsum("ij,ij->i", e2, t2)
+    g_a = Ja[:, :, 0] * c10[:, None] + Ja[:, :, 1] * c20[:, None]
+    g_b = Ja[:, :, 0] * c11[:, None] + Ja[:, :, 1] * c21[:, None]
+    n00 = np.einsum("ij,ij->i", g_a, g_a)
+    n11 = np.einsum("ij,ij->i", g_b, g_b)
+    n01 = np.einsum("ij,ij->i", g_a, g_b)
+    g0 = np.einsum("ij,ij->i", g_a, ea)
+    g1 = np.einsum("ij,ij->i", g_b, ea)
+    a00 = n00 * (1.0 + lam)
+    a11 = n11 * (1.0 + lam)
+    det = a00 * a11 - n01 * n01
+    with np.errstate(divide="ignore", invalid="ignore"):
+        du0 = -(a11 * g0 - n01 * g1) / det
+        du1 = -(a00 * g1 - n01 * g0) / det
+    good_step = np.isfinite(du0) & np.isfinite(du1)
+    du0 = np.where(good_step, du0, 0.0)
+    du1 = np.where(good_step, du1, 0.0)
+    th_new = np.arccos(ct) + du0
+    ph_new = phi + du1
+    on_sphere = (np.sin(th_new)[:, None] * (np.cos(ph_new)[:, None] * b1
+                                             + np.sin(ph_new)[:, None] * b2)
+                 + np.cos(th_new)[:, None] * axis)
+    flat = da + du0[:, None] * e1 + du1[:, None] * e2
+    trial = np.where(polar[:, None], on_sphere, flat)
+    trial[~good_step] = da[~good_step]
+    trial /= np.linalg.norm(trial, axis=1, keepdims=True)
+    return trial, good_step
 
 def _sigma_min(j: FloatArray) -> FloatArray:
     """Smallest singular value of (n, 3, 2) Jacobians [m/rad]."""
