@@ -543,6 +543,9 @@ def _receiver_screen(geometry: FaceGeometry, wedges: WedgeArrays, prims: IntArra
 
 def _solve_pattern(geometry, wedges, caster, tx, rx, prims, pattern, stats, lit_region,
                    pairs=None, screen=True, tiles=None):
+    """Paths of candidates ``prims`` (C, j) sharing one interaction ``pattern`` (j,):
+    diffraction points on the edges, polylines, side and sector tests, grazing and
+    occlusion; returns ``(ridx, cidx, points (P, j, 3))``."""
     n_c, j = prims.shape
     tol = SIDE_TOLERANCE * geometry.scale
     dpos = np.flatnonzero(pattern == InteractionType.DIFFRACTION)
@@ -554,11 +557,44 @@ def _solve_pattern(geometry, wedges, caster, tx, rx, prims, pattern, stats, lit_
         lo, hi = bounds[s] + 1, bounds[s + 1]
         seg_types = np.broadcast_to(pattern[lo:hi], (n_c, hi - lo))
         maps.append(_mirror_maps(geometry, prims[:, lo:hi], seg_types))
-    w_id = prims[:, dpos]                                    # (C, m)
-    start, e, length = wedges.start[w_id], wedges.direction[w_id], wedges.length[w_id]
     h0, c0 = maps[0]
     src = np.einsum("cij,j->ci", h0, tx) + c0                # image of tx, (C, 3)
-    # (candidate, receiver) pairs: given, or all; then the receiver-side screen.
+    cidx, ridx = _screened_pairs(geometry, wedges, prims, pattern, dpos, maps, src, rx, pairs,
+                                 screen, tiles, stats)
+    tail = bounds[m + 1] - bounds[m] - 1                     # faces after the last edge
+    if m == 1:
+        t, ok, ln = _single_edge_points(wedges, prims[:, dpos], maps[m], src, rx, cidx, ridx,
+                                        tail)
+    else:
+        cidx, ridx, t, ok, ln = _joint_edge_points(geometry, wedges, prims[:, dpos], maps, src,
+                                                   tx, rx, cidx, ridx, tail, stats)
+    ok &= np.all((t > tol) & (t < ln - tol), axis=1)
+    keep = np.flatnonzero(ok)
+    cidx, ridx, t = cidx[keep], ridx[keep], t[keep]
+    w_id = prims[:, dpos]
+    q = wedges.start[w_id][cidx] + t[..., None] * wedges.direction[w_id][cidx]   # (M, m, 3)
+    poly, ok = _pattern_polylines(geometry, tx, rx, prims, pattern, dpos, bounds, cidx, ridx, q)
+    ok &= _valid_sides(geometry, wedges, poly, prims[cidx], pattern, tol, lit_region)
+    seg_len = np.linalg.norm(np.diff(poly, axis=1), axis=2)
+    ok &= np.all(seg_len > tol, axis=1)
+    keep = np.flatnonzero(ok)
+    cidx, ridx, poly = cidx[keep], ridx[keep], poly[keep]
+    stats["pairs_validated"] = stats.get("pairs_validated", 0) + len(cidx)
+    if not len(cidx):
+        return ridx, cidx, poly[:, 1:-1]
+    free = ~_grazing(geometry, wedges, poly, prims[cidx], pattern, tol)
+    cidx, ridx, poly = cidx[free], ridx[free], poly[free]
+    if not len(cidx):
+        return ridx, cidx, poly[:, 1:-1]
+    free = ~_occluded(geometry, wedges, caster, poly, prims[cidx], pattern)
+    return ridx[free], cidx[free], poly[free, 1:-1]
+
+
+def _screened_pairs(geometry, wedges, prims, pattern, dpos, maps, src, rx, pairs, screen,
+                    tiles, stats):
+    """The (candidate, receiver) pairs to solve: given, or all, then the receiver-side
+    screen (:func:`_receiver_screen`); the number screened out goes to ``stats``."""
+    n_c = len(prims)
     if pairs is not None:
         cidx, ridx = pairs
         n_all = len(cidx)
@@ -575,64 +611,81 @@ def _solve_pattern(geometry, wedges, caster, tx, rx, prims, pattern, stats, lit_
             ridx = np.tile(np.arange(len(rx)), n_c)
     stats["diffraction_receiver_screened"] = (stats.get("diffraction_receiver_screened", 0)
                                               + n_all - len(cidx))
-    hm, cm = maps[m]
-    tail = bounds[m + 1] - bounds[m] - 1                     # faces after the last edge
-    if m == 1:
-        # closed form; the transmitter side is per candidate, the receiver side per pair
-        s0, e0 = start[:, 0], e[:, 0]
-        ta = np.einsum("ij,ij->i", src - s0, e0)
-        ra = np.linalg.norm(src - s0 - ta[:, None] * e0, axis=1)
-        if tail:
-            rel = np.einsum("mji,mj->mi", hm[cidx], rx[ridx] - cm[cidx]) - s0[cidx]
-        else:
-            rel = rx[ridx] - s0[cidx]
-        tb = np.einsum("ij,ij->i", rel, e0[cidx])
-        rb = np.linalg.norm(rel - tb[:, None] * e0[cidx], axis=1)
-        den = ra[cidx] + rb
-        ok = den > 0
-        t = (ta[cidx] + (tb - ta[cidx]) * ra[cidx] / np.where(ok, den, 1.0))[:, None]
-        ln = length[cidx]
+    return cidx, ridx
+
+
+def _single_edge_points(wedges, w_id, last_map, src, rx, cidx, ridx, tail):
+    """Keller points of one diffraction in closed form: the edge parameter ``t`` (M, 1)
+    [m] where the unfolded path from the source image to the (mapped back) receiver is
+    shortest, whether it is defined, and the edge lengths (M, 1) [m]."""
+    hm, cm = last_map
+    s0, e0 = wedges.start[w_id][:, 0], wedges.direction[w_id][:, 0]
+    # the transmitter side is per candidate, the receiver side per pair
+    ta = np.einsum("ij,ij->i", src - s0, e0)
+    ra = np.linalg.norm(src - s0 - ta[:, None] * e0, axis=1)
+    if tail:
+        rel = np.einsum("mji,mj->mi", hm[cidx], rx[ridx] - cm[cidx]) - s0[cidx]
     else:
-        # receiver mapped back through the last segment's reflections: H^T (rx - c)
-        rx_back = (np.einsum("mji,mj->mi", hm[cidx], rx[ridx] - cm[cidx]) if tail
-                   else rx[ridx])
-        # Keller screen at the last edge (exact intervals): drop pairs where no direction
-        # from the previous edge can match any direction towards the receiver.
-        keep = _keller_screen(start, e, length, maps[m - 1], cidx, rx_back, m)
-        stats["diffraction_keller_screened"] = stats.get("diffraction_keller_screened", 0) + int(
-            (~keep).sum())
-        cidx, ridx, rx_back = cidx[keep], ridx[keep], rx_back[keep]
-        st, ee, ln = start[cidx], e[cidx], length[cidx]       # (M, m, 3), (M, m)
-        const, jac = [], []
-        mm = len(cidx)
-        # term 0: Q_1 - src
-        j0 = np.zeros((mm, 3, m))
-        j0[:, :, 0] = ee[:, 0]
-        const.append(st[:, 0] - src[cidx])
-        jac.append(j0)
-        for s in range(1, m):
-            h, c = maps[s]
-            hs, cs = h[cidx], c[cidx]
-            js = np.zeros((mm, 3, m))
-            js[:, :, s] = ee[:, s]
-            js[:, :, s - 1] = -np.einsum("mij,mj->mi", hs, ee[:, s - 1])
-            const.append(st[:, s] - np.einsum("mij,mj->mi", hs, st[:, s - 1]) - cs)
-            jac.append(js)
-        jl = np.zeros((mm, 3, m))
-        jl[:, :, m - 1] = -ee[:, m - 1]
-        const.append(rx_back - st[:, m - 1])
-        jac.append(jl)
-        t0 = _coordinate_sweeps(0.5 * ln, st, ee, maps, cidx, tx, rx[ridx], SWEEPS)
-        t, ok, degenerate = _newton(t0, const, jac, geometry.scale)
-        stats["diffraction_degenerate"] = stats.get("diffraction_degenerate", 0) + int(
-            degenerate.sum())
-        stats["diffraction_unconverged"] = stats.get("diffraction_unconverged", 0) + int(
-            (~ok & ~degenerate).sum())
-    ok &= np.all((t > tol) & (t < ln - tol), axis=1)
-    keep = np.flatnonzero(ok)
-    cidx, ridx, t = cidx[keep], ridx[keep], t[keep]
-    q = start[cidx] + t[..., None] * e[cidx]                 # (M, m, 3)
-    # Polyline: back-track every face segment between its anchors.
+        rel = rx[ridx] - s0[cidx]
+    tb = np.einsum("ij,ij->i", rel, e0[cidx])
+    rb = np.linalg.norm(rel - tb[:, None] * e0[cidx], axis=1)
+    den = ra[cidx] + rb
+    ok = den > 0
+    t = (ta[cidx] + (tb - ta[cidx]) * ra[cidx] / np.where(ok, den, 1.0))[:, None]
+    return t, ok, wedges.length[w_id][cidx]
+
+
+def _joint_edge_points(geometry, wedges, w_id, maps, src, tx, rx, cidx, ridx, tail, stats):
+    """Keller points of several diffractions at once: a Keller screen at the last edge,
+    then coordinate sweeps and joint Newton on the unfolded length. Returns the pairs
+    kept, the edge parameters ``t`` (M, m) [m], the converged mask and the edge lengths."""
+    start, e, length = wedges.start[w_id], wedges.direction[w_id], wedges.length[w_id]
+    m = w_id.shape[1]
+    hm, cm = maps[m]
+    # receiver mapped back through the last segment's reflections: H^T (rx - c)
+    rx_back = (np.einsum("mji,mj->mi", hm[cidx], rx[ridx] - cm[cidx]) if tail
+               else rx[ridx])
+    # Keller screen at the last edge (exact intervals): drop pairs where no direction
+    # from the previous edge can match any direction towards the receiver.
+    keep = _keller_screen(start, e, length, maps[m - 1], cidx, rx_back, m)
+    stats["diffraction_keller_screened"] = stats.get("diffraction_keller_screened", 0) + int(
+        (~keep).sum())
+    cidx, ridx, rx_back = cidx[keep], ridx[keep], rx_back[keep]
+    st, ee, ln = start[cidx], e[cidx], length[cidx]       # (M, m, 3), (M, m)
+    const, jac = [], []
+    mm = len(cidx)
+    # term 0: Q_1 - src
+    j0 = np.zeros((mm, 3, m))
+    j0[:, :, 0] = ee[:, 0]
+    const.append(st[:, 0] - src[cidx])
+    jac.append(j0)
+    for s in range(1, m):
+        h, c = maps[s]
+        hs, cs = h[cidx], c[cidx]
+        js = np.zeros((mm, 3, m))
+        js[:, :, s] = ee[:, s]
+        js[:, :, s - 1] = -np.einsum("mij,mj->mi", hs, ee[:, s - 1])
+        const.append(st[:, s] - np.einsum("mij,mj->mi", hs, st[:, s - 1]) - cs)
+        jac.append(js)
+    jl = np.zeros((mm, 3, m))
+    jl[:, :, m - 1] = -ee[:, m - 1]
+    const.append(rx_back - st[:, m - 1])
+    jac.append(jl)
+    t0 = _coordinate_sweeps(0.5 * ln, st, ee, maps, cidx, tx, rx[ridx], SWEEPS)
+    t, ok, degenerate = _newton(t0, const, jac, geometry.scale)
+    stats["diffraction_degenerate"] = stats.get("diffraction_degenerate", 0) + int(
+        degenerate.sum())
+    stats["diffraction_unconverged"] = stats.get("diffraction_unconverged", 0) + int(
+        (~ok & ~degenerate).sum())
+    return cidx, ridx, t, ok, ln
+
+
+def _pattern_polylines(geometry, tx, rx, prims, pattern, dpos, bounds, cidx, ridx, q):
+    """Polylines (M, j + 2, 3) of the pairs: transmitter, every face segment back-tracked
+    between its anchors (transmitter, diffraction points ``q`` (M, m, 3), receiver),
+    receiver; and whether every face point was found inside its face."""
+    j = prims.shape[1]
+    m = len(dpos)
     mm = len(cidx)
     poly = np.empty((mm, j + 2, 3))
     poly[:, 0] = tx
@@ -648,11 +701,19 @@ def _solve_pattern(geometry, wedges, caster, tx, rx, prims, pattern, stats, lit_
                                    seg_types)
             poly[:, lo + 1:hi + 1] = pts
             ok &= good
-    # Sides of face points; exterior sector (and shadow) of diffraction points.
-    for i in range(j):
+    return poly, ok
+
+
+def _valid_sides(geometry, wedges, poly, prims, pattern, tol, lit_region):
+    """Side tests of every interaction: face points strictly between the right sides of
+    their planes (same side for R, opposite for T); diffraction points with both
+    neighbours in the wedge's exterior sector, off the edge line, and in the incident
+    shadow when ``lit_region`` is False."""
+    ok = np.ones(len(poly), dtype=bool)
+    for i in range(prims.shape[1]):
         prev, nxt = poly[:, i], poly[:, i + 2]
         if pattern[i] == InteractionType.DIFFRACTION:
-            w = prims[cidx, i]
+            w = prims[:, i]
             qi = poly[:, i + 1]
             for x in (prev, nxt):
                 rel = x - qi
@@ -661,25 +722,13 @@ def _solve_pattern(geometry, wedges, caster, tx, rx, prims, pattern, stats, lit_
             if not lit_region:
                 ok &= _in_shadow(wedges, w, prev - qi, nxt - qi)
         else:
-            f = prims[cidx, i]
+            f = prims[:, i]
             n, d = geometry.normal[f], geometry.offset[f]
             sp = np.einsum("ij,ij->i", prev, n) - d
             sn = np.einsum("ij,ij->i", nxt, n) - d
             ok &= (np.abs(sp) > tol) & (np.abs(sn) > tol)
             ok &= (sp * sn > 0) if pattern[i] == InteractionType.REFLECTION else (sp * sn < 0)
-    seg_len = np.linalg.norm(np.diff(poly, axis=1), axis=2)
-    ok &= np.all(seg_len > tol, axis=1)
-    keep = np.flatnonzero(ok)
-    cidx, ridx, poly = cidx[keep], ridx[keep], poly[keep]
-    stats["pairs_validated"] = stats.get("pairs_validated", 0) + len(cidx)
-    if not len(cidx):
-        return ridx, cidx, poly[:, 1:-1]
-    free = ~_grazing(geometry, wedges, poly, prims[cidx], pattern, tol)
-    cidx, ridx, poly = cidx[free], ridx[free], poly[free]
-    if not len(cidx):
-        return ridx, cidx, poly[:, 1:-1]
-    free = ~_occluded(geometry, wedges, caster, poly, prims[cidx], pattern)
-    return ridx[free], cidx[free], poly[free, 1:-1]
+    return ok
 
 
 GRAZING_SAMPLES = (0.1, 0.3, 0.5, 0.7, 0.9)
