@@ -459,28 +459,102 @@ def _receiver_screen(geometry: FaceGeometry, wedges: WedgeArrays, prims: IntArra
     n_c = len(prims)
     if cidx is None and not len(rx):
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    m = len(dpos)
-    w = prims[:, dpos[-1]]
-    a_pt, e = wedges.start[w], wedges.direction[w]
-    b_pt = a_pt + wedges.length[w][:, None] * e
-    if m == 1:
-        theta_a = _edge_angle(a_pt - src, e)
-        theta_b = _edge_angle(b_pt - src, e)
-    else:
-        s_all = wedges.start[prims[:, dpos]]
-        e_all = wedges.direction[prims[:, dpos]]
-        l_all = wedges.length[prims[:, dpos]]
-        lo, hi = _incident_interval(s_all, e_all, l_all, maps[m - 1], np.arange(n_c), m)
-        theta_a = np.arccos(np.clip(lo, -1.0, 1.0))
-        theta_b = np.arccos(np.clip(hi, -1.0, 1.0))
-    hm, cm = maps[m]
-    normals = [wedges.n0[w], wedges.nn[w], wedges.t0[w], wedges.tn[w]]
-    slack = SCREEN_ANGLE_SLACK
-    # Faces after the last edge, unfolded into its frame: planes (n, d) with the edge's
-    # ends strictly on the side sign(n . x - d) = side; x must be on the other one.
+    screen = _ReceiverScreen.build(geometry, wedges, prims, pattern, dpos, maps, src)
+    if cidx is None:
+        t = len(tiles.counts)
+        per = max(1, SCREEN_CHUNK // t)
+        keep_c, keep_t = [], []
+        for c0 in range(0, n_c, per):
+            c = np.arange(c0, min(n_c, c0 + per))[:, None]
+            x = screen.back(np.broadcast_to(tiles.centre, (len(c), t, 3)),
+                            np.broadcast_to(c, (len(c), t)))
+            ci, ti = np.nonzero(screen.test(c, x, np.broadcast_to(tiles.radius, (len(c), t))))
+            keep_c.append(c[ci, 0])
+            keep_t.append(ti)
+        cidx, ridx = tile_pairs(np.concatenate(keep_c), np.concatenate(keep_t), tiles)
+    ok = screen.test(cidx, screen.back(rx[ridx], cidx), np.zeros(len(cidx)))
+    return cidx[ok], ridx[ok]
+
+
+@dataclass(frozen=True)
+class _ReceiverScreen:
+    """The tests of :func:`_receiver_screen` for every candidate of a pattern: the last
+    edge ``AB`` (``a_pt``, ``b_pt``, direction ``e``, face normals and tangents), the
+    Keller half-angles at its ends, the last segment's mirror map, and the planes and
+    cones of the faces after the edge unfolded into its frame."""
+
+    a_pt: FloatArray
+    b_pt: FloatArray
+    e: FloatArray
+    theta_a: FloatArray
+    theta_b: FloatArray
+    last_map: tuple
+    normals: list
+    planes: list
+    cones: list
+    plane_tol: float
+
+    @classmethod
+    def build(cls, geometry, wedges, prims, pattern, dpos, maps, src) -> "_ReceiverScreen":
+        n_c = len(prims)
+        m = len(dpos)
+        w = prims[:, dpos[-1]]
+        a_pt, e = wedges.start[w], wedges.direction[w]
+        b_pt = a_pt + wedges.length[w][:, None] * e
+        if m == 1:
+            theta_a = _edge_angle(a_pt - src, e)
+            theta_b = _edge_angle(b_pt - src, e)
+        else:
+            s_all = wedges.start[prims[:, dpos]]
+            e_all = wedges.direction[prims[:, dpos]]
+            l_all = wedges.length[prims[:, dpos]]
+            lo, hi = _incident_interval(s_all, e_all, l_all, maps[m - 1], np.arange(n_c), m)
+            theta_a = np.arccos(np.clip(lo, -1.0, 1.0))
+            theta_b = np.arccos(np.clip(hi, -1.0, 1.0))
+        plane_tol = SIDE_TOLERANCE * geometry.scale
+        planes, cones = _faces_after_edge(geometry, prims, pattern, dpos[-1] + 1, a_pt, b_pt,
+                                          plane_tol)
+        return cls(a_pt, b_pt, e, theta_a, theta_b, maps[m],
+                   [wedges.n0[w], wedges.nn[w], wedges.t0[w], wedges.tn[w]], planes, cones,
+                   plane_tol)
+
+    def back(self, x, c):
+        """Receiver points mapped into the edge's frame: ``H^T (x - c)``."""
+        hm, cm = self.last_map
+        return np.einsum("...ji,...j->...i", hm[c], x - cm[c])
+
+    def test(self, c, x, r):
+        """Whether balls of radii ``r`` (...,) about ``x`` (..., 3) (edge frame) of
+        candidates ``c`` may hold a receiver of a diffracted path."""
+        slack, plane_tol = SCREEN_ANGLE_SLACK, self.plane_tol
+        e = self.e
+        da, db = x - self.a_pt[c], x - self.b_pt[c]
+        na, nb = np.linalg.norm(da, axis=-1), np.linalg.norm(db, axis=-1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            wa = np.where(r < na, np.arcsin(np.minimum(1.0, r / na)), np.pi)
+            wb = np.where(r < nb, np.arcsin(np.minimum(1.0, r / nb)), np.pi)
+        ok = _edge_angle(da, e[c]) - wa <= self.theta_a[c] + slack
+        ok &= _edge_angle(db, e[c]) + wb >= self.theta_b[c] - slack
+        d0, dn, dt0, dtn = (np.einsum("...i,...i->...", da, v[c]) for v in self.normals)
+        tol = 1e-9 * (na + 1.0) + r
+        ok &= (d0 > -tol) | (dn > -tol) | ((dt0 < tol) & (dtn < tol))
+        for n_u, d_u, side in self.planes:
+            dist = np.einsum("...i,...i->...", x, n_u[c]) - d_u[c]
+            ok &= side[c] * dist < r + plane_tol
+        for cone_a, off_a, cone_b, off_b in self.cones:
+            for k in range(cone_a.shape[1]):
+                out_a = np.einsum("...i,...i->...", x, cone_a[c, k]) + r < off_a[c, k] - plane_tol
+                out_b = np.einsum("...i,...i->...", x, cone_b[c, k]) + r < off_b[c, k] - plane_tol
+                ok &= ~(out_a & out_b)
+        return ok
+
+
+def _faces_after_edge(geometry, prims, pattern, lo, a_pt, b_pt, plane_tol):
+    """For each face after the last edge (positions ``lo..``), unfolded into the edge's
+    frame: its plane ``(n, d)`` with the side the edge's ends lie strictly on (0 when
+    not both), and the cones from ``A`` and from ``B`` through the face's hull."""
+    n_c = len(prims)
     planes, cones = [], []
-    lo = dpos[-1] + 1
-    plane_tol = SIDE_TOLERANCE * geometry.scale
     for i in range(lo, len(pattern)):
         h_i, c_i = _mirror_maps(geometry, prims[:, lo:i], np.broadcast_to(pattern[lo:i],
                                                                           (n_c, i - lo)))
@@ -501,44 +575,7 @@ def _receiver_screen(geometry: FaceGeometry, wedges: WedgeArrays, prims: IntArra
         usable = (side != 0)[:, None, None]
         cones.append((np.where(usable, cone_a, 0.0), off_a * usable[..., 0],
                       np.where(usable, cone_b, 0.0), off_b * usable[..., 0]))
-
-    def back(x, c):             # receiver points mapped into the edge's frame: H^T (x - c)
-        return np.einsum("...ji,...j->...i", hm[c], x - cm[c])
-
-    def test(c, x, r):          # x (..., 3) in the edge's frame, r (...,) ball radii
-        da, db = x - a_pt[c], x - b_pt[c]
-        na, nb = np.linalg.norm(da, axis=-1), np.linalg.norm(db, axis=-1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            wa = np.where(r < na, np.arcsin(np.minimum(1.0, r / na)), np.pi)
-            wb = np.where(r < nb, np.arcsin(np.minimum(1.0, r / nb)), np.pi)
-        ok = _edge_angle(da, e[c]) - wa <= theta_a[c] + slack
-        ok &= _edge_angle(db, e[c]) + wb >= theta_b[c] - slack
-        d0, dn, dt0, dtn = (np.einsum("...i,...i->...", da, v[c]) for v in normals)
-        tol = 1e-9 * (na + 1.0) + r
-        ok &= (d0 > -tol) | (dn > -tol) | ((dt0 < tol) & (dtn < tol))
-        for n_u, d_u, side in planes:
-            dist = np.einsum("...i,...i->...", x, n_u[c]) - d_u[c]
-            ok &= side[c] * dist < r + plane_tol
-        for cone_a, off_a, cone_b, off_b in cones:
-            for k in range(cone_a.shape[1]):
-                out_a = np.einsum("...i,...i->...", x, cone_a[c, k]) + r < off_a[c, k] - plane_tol
-                out_b = np.einsum("...i,...i->...", x, cone_b[c, k]) + r < off_b[c, k] - plane_tol
-                ok &= ~(out_a & out_b)
-        return ok
-
-    if cidx is None:
-        t = len(tiles.counts)
-        per = max(1, SCREEN_CHUNK // t)
-        keep_c, keep_t = [], []
-        for c0 in range(0, n_c, per):
-            c = np.arange(c0, min(n_c, c0 + per))[:, None]
-            x = back(np.broadcast_to(tiles.centre, (len(c), t, 3)), np.broadcast_to(c, (len(c), t)))
-            ci, ti = np.nonzero(test(c, x, np.broadcast_to(tiles.radius, (len(c), t))))
-            keep_c.append(c[ci, 0])
-            keep_t.append(ti)
-        cidx, ridx = tile_pairs(np.concatenate(keep_c), np.concatenate(keep_t), tiles)
-    ok = test(cidx, back(rx[ridx], cidx), np.zeros(len(cidx)))
-    return cidx[ok], ridx[ok]
+    return planes, cones
 
 
 def _solve_pattern(geometry, wedges, caster, tx, rx, prims, pattern, stats, lit_region,
