@@ -243,6 +243,50 @@ def build_scene(name: str, objects: Sequence[MeshObject], *,
         Empty scene, NaN/inf coordinates, out-of-range indices, sizes over ``limits``.
     """
     report = progress or (lambda stage, fraction: None)
+    total = _check_objects(name, objects, limits)
+    materials, vertices, triangles, tri_mat, tri_obj, tri_inward = _concatenate(objects)
+    _check_extent(name, vertices[np.unique(triangles)], limits)
+    report("welding vertices", 0.1)
+    scale = scene_scale(vertices[np.unique(triangles)])
+    vertices, rep = weld_vertices(vertices, WELD_TOLERANCE * scale)
+    triangles = rep[triangles]
+    report("removing degenerate triangles", 0.3)
+    keep, n_degenerate, n_duplicate = remove_degenerate_and_duplicates(
+        triangles, vertices, AREA_TOLERANCE * scale * scale)
+    source = np.flatnonzero(keep)
+    triangles, tri_mat, tri_obj, tri_inward = (triangles[keep], tri_mat[keep], tri_obj[keep],
+                                               tri_inward[keep])
+    if len(triangles) == 0:
+        raise SceneError(f"scene {name!r}: every triangle is degenerate (zero area)")
+    # Drop unused vertices.
+    used, triangles = np.unique(triangles, return_inverse=True)
+    triangles = triangles.reshape(-1, 3).astype(np.int64)
+    vertices = vertices[used]
+    report("orienting normals", 0.5)
+    topology = edge_topology(triangles)
+    triangles, n_flipped, closed = orient_consistently(triangles, vertices, topology,
+                                                      inward=tri_inward)
+    n_nonmanifold = sum(1 for t in topology.edge_triangles if len(t) > 2)
+    notes = list(warnings) + _cleaning_notes(n_degenerate, n_duplicate, n_flipped,
+                                             n_nonmanifold)
+    scene = Scene(
+        name=name, vertices=vertices, triangles=triangles, triangle_material=tri_mat,
+        triangle_object=tri_obj, source_triangle=source.astype(np.int64),
+        triangle_closed=closed, materials=tuple(materials),
+        object_names=tuple(o.name for o in objects),
+        object_reflectance=tuple(o.reflectance for o in objects),
+        transmitters=tuple(transmitters), receivers=tuple(receivers), extras=dict(extras or {}),
+        warnings=tuple(notes),
+        stats={"file_triangles": total, "degenerate_removed": n_degenerate,
+               "duplicates_removed": n_duplicate, "flipped": n_flipped,
+               "non_manifold_edges": n_nonmanifold})
+    report("done", 1.0)
+    return scene
+
+
+def _check_objects(name: str, objects: Sequence[MeshObject], limits: SceneLimits) -> int:
+    """The total triangle count; a SceneError for no objects, duplicate object names, no
+    triangles or more than ``limits.max_triangles``."""
     if not objects:
         raise SceneError(f"scene {name!r} has no objects")
     names = [o.name for o in objects]
@@ -255,7 +299,13 @@ def build_scene(name: str, objects: Sequence[MeshObject], *,
     if total > limits.max_triangles:
         raise SceneError(f"scene {name!r} has {total} triangles, over the limit of "
                          f"{limits.max_triangles} (SceneLimits.max_triangles)")
+    return total
 
+
+def _concatenate(objects: Sequence[MeshObject]):
+    """Every object's checked vertices and triangles in one soup: the distinct materials,
+    vertices (V, 3), triangles (T, 3) and per triangle its material, object and whether
+    its object is an inward-facing room."""
     materials: list[SurfaceMaterial] = []
     material_key: dict[str, int] = {}
     verts, tris, tri_mat, tri_obj, tri_inward = [], [], [], [], []
@@ -284,18 +334,17 @@ def build_scene(name: str, objects: Sequence[MeshObject], *,
         tri_obj.append(np.full(len(t), k, dtype=np.int64))
         tri_inward.append(np.full(len(t), obj.inward, dtype=bool))
         offset += len(v)
-    vertices = np.concatenate(verts)
-    triangles = np.concatenate(tris)
-    triangle_material = np.concatenate(tri_mat)
-    triangle_object = np.concatenate(tri_obj)
-    triangle_inward = np.concatenate(tri_inward)
+    return (materials, np.concatenate(verts), np.concatenate(tris), np.concatenate(tri_mat),
+            np.concatenate(tri_obj), np.concatenate(tri_inward))
 
-    used = np.unique(triangles)
-    big = np.abs(vertices[used]).max()
+
+def _check_extent(name: str, used_vertices: FloatArray, limits: SceneLimits) -> None:
+    """A SceneError for coordinates or an extent outside ``limits``."""
+    big = np.abs(used_vertices).max()
     if big > limits.max_abs_coordinate_m:
         raise SceneError(f"scene {name!r}: a coordinate of {big:.3g} m exceeds the limit of "
                          f"{limits.max_abs_coordinate_m:.3g} m (SceneLimits.max_abs_coordinate_m)")
-    extent = float(np.ptp(vertices[used], axis=0).max())
+    extent = float(np.ptp(used_vertices, axis=0).max())
     if extent > limits.max_extent_m:
         raise SceneError(f"scene {name!r} is {extent:.3g} m across, over the limit of "
                          f"{limits.max_extent_m:.3g} m (SceneLimits.max_extent_m)")
@@ -303,29 +352,11 @@ def build_scene(name: str, objects: Sequence[MeshObject], *,
         raise SceneError(f"scene {name!r} is {extent:.3g} m across, under the limit of "
                          f"{limits.min_extent_m:.3g} m (SceneLimits.min_extent_m)")
 
-    report("welding vertices", 0.1)
-    scale = scene_scale(vertices[used])
-    vertices, rep = weld_vertices(vertices, WELD_TOLERANCE * scale)
-    triangles = rep[triangles]
-    report("removing degenerate triangles", 0.3)
-    keep, n_degenerate, n_duplicate = remove_degenerate_and_duplicates(
-        triangles, vertices, AREA_TOLERANCE * scale * scale)
-    source = np.flatnonzero(keep)
-    triangles, triangle_material, triangle_object, triangle_inward = (
-        triangles[keep], triangle_material[keep], triangle_object[keep], triangle_inward[keep])
-    if len(triangles) == 0:
-        raise SceneError(f"scene {name!r}: every triangle is degenerate (zero area)")
-    # Drop unused vertices.
-    used, triangles = np.unique(triangles, return_inverse=True)
-    triangles = triangles.reshape(-1, 3).astype(np.int64)
-    vertices = vertices[used]
 
-    report("orienting normals", 0.5)
-    topology = edge_topology(triangles)
-    triangles, n_flipped, closed = orient_consistently(triangles, vertices, topology,
-                                                      inward=triangle_inward)
-
-    notes = list(warnings)
+def _cleaning_notes(n_degenerate: int, n_duplicate: int, n_flipped: int,
+                    n_nonmanifold: int) -> list[str]:
+    """The scene warnings of the cleaning steps."""
+    notes = []
     if n_degenerate:
         notes.append(f"removed {n_degenerate} zero-area triangle(s)")
     if n_duplicate:
@@ -333,20 +364,7 @@ def build_scene(name: str, objects: Sequence[MeshObject], *,
     if n_flipped:
         notes.append(f"flipped {n_flipped} triangle(s) to make windings consistent "
                      f"(closed bodies face outward, closed rooms inward)")
-    n_nonmanifold = sum(1 for t in topology.edge_triangles if len(t) > 2)
     if n_nonmanifold:
         notes.append(f"{n_nonmanifold} non-manifold edge(s) (3 or more triangles); "
                      f"wedges are formed between angularly adjacent triangles")
-    scene = Scene(
-        name=name, vertices=vertices, triangles=triangles, triangle_material=triangle_material,
-        triangle_object=triangle_object, source_triangle=source.astype(np.int64),
-        triangle_closed=closed, materials=tuple(materials),
-        object_names=tuple(o.name for o in objects),
-        object_reflectance=tuple(o.reflectance for o in objects),
-        transmitters=tuple(transmitters), receivers=tuple(receivers), extras=dict(extras or {}),
-        warnings=tuple(notes),
-        stats={"file_triangles": total, "degenerate_removed": n_degenerate,
-               "duplicates_removed": n_duplicate, "flipped": n_flipped,
-               "non_manifold_edges": n_nonmanifold})
-    report("done", 1.0)
-    return scene
+    return notes
