@@ -188,6 +188,48 @@ class DiffractionGeometry:
 def diffraction_geometry(scene, geometry, kinematics) -> DiffractionGeometry:
     """Frequency-free diffraction quantities of traced paths (see the module docstring)."""
     g, kin = geometry, kinematics
+    pending, first = _edge_passes(scene, g, kin)
+    seg = kin.segment_length                                  # (P, w + 1)
+    p_count = g.vertices.shape[0]
+    # s: unfolded distance from each diffraction to the next source point (the next
+    # diffraction or the receiver), from cumulative lengths along the polyline.
+    cum = np.concatenate([np.zeros((p_count, 1)), np.cumsum(seg, axis=1)], axis=1)
+    cols = _edge_columns(scene.wedges, pending, cum, _next_anchors(g))
+
+    def cat(key, shape=()):
+        return (np.concatenate(cols[key]) if cols[key] else np.zeros((0,) + shape))
+
+    first = np.where(np.isnan(first), kin.length, first)
+    n_all, phi_all, phip_all = cat("n"), cat("phi"), cat("phi_prime")
+    big_l_all, spread_all = transition_zone_parameters(
+        cat("path").astype(np.int64), cat("slot").astype(np.int64), n_all, phi_all, phip_all,
+        cat("beta0"), cat("L"), cat("A"), cat("s_in"), cat("s_out"))
+    cols["L"], cols["A"] = [big_l_all], [spread_all]
+    role = _slope_roles(cat("path").astype(np.int64), cat("slot").astype(np.int64))
+    slope_scale = np.where(role == 2, cat("slope"), 0.0)
+    offset_m = cat("L") / np.maximum(np.sin(cat("beta0")), 1e-300)   # ~ s s' / (s + s')
+    side = _boundary_sides(g, cat("path").astype(np.int64), cat("slot").astype(np.int64),
+                           n_all, phi_all, phip_all, cat("f0").astype(np.int64),
+                           cat("fn").astype(np.int64), offset_m, float(scene.scale))
+    return DiffractionGeometry(
+        path=cat("path").astype(np.int64), slot=cat("slot").astype(np.int64),
+        wedge=cat("wedge").astype(np.int64), n=cat("n"), beta0=cat("beta0"),
+        phi_prime=cat("phi_prime"), phi=cat("phi"), distance_parameter=cat("L"),
+        spreading=cat("A"), k_in=cat("k_in", (3,)), k_out=cat("k_out", (3,)), e=cat("e", (3,)),
+        n0=cat("n0", (3,)), nn=cat("nn", (3,)), beta_in=cat("b_in", (3,)),
+        phi_in=cat("p_in", (3,)), beta_out=cat("b_out", (3,)), phi_out=cat("p_out", (3,)),
+        face0=cat("f0").astype(np.int64), facen=cat("fn").astype(np.int64), first_length=first,
+        boundary_side=side, slope_role=role, slope_scale=slope_scale)
+
+
+
+def _edge_passes(scene, g, kin) -> tuple[list[dict], FloatArray]:
+    """Walk every path's interactions in order, carrying the unfolded distance since the
+    last source point, the caustic distance of the last edge and its wavefront
+    directions (mirrored by reflections since). Per diffraction slot: the edge-fixed
+    bases, the incident wavefront radii (``rho_e``, ``rho_1``, ``rho_2``) and the slope
+    scale of a following diffraction; and per path the unfolded length to its first
+    diffraction (NaN where it has none)."""
     p_count, w = g.vertices.shape[0], g.vertices.shape[1]
     wd = scene.wedges
     faces = scene.faces
@@ -226,9 +268,6 @@ def diffraction_geometry(scene, geometry, kinematics) -> DiffractionGeometry:
         s_in = since[rows].copy()
         first_d = np.isnan(rho_c[rows])
         first[rows[first_d]] = s_in[first_d]
-        pending.append(dict(rows=rows, slot=i, wid=wid, e=e, n0=n0, nn=nn, f0=f0, fn=fn,
-                            basis=basis, k_in=k_in, k_out=k_out, s_in=s_in,
-                            rho_e=None, rho_1=None, rho_2=None, first_d=first_d))
         # Incident wavefront radii at this edge.
         rho_1 = s_in
         rho_2 = np.where(first_d, s_in, rho_c[rows] + s_in)
@@ -241,20 +280,34 @@ def diffraction_geometry(scene, geometry, kinematics) -> DiffractionGeometry:
         slope_scale = np.where(first_d, 0.0, sigma / (s_in * prev_sin_b[rows]
                                                       * np.sin(basis.beta0)))
         prev_sin_b[rows] = np.sin(basis.beta0)
-        pending[-1].update(rho_e=rho_e, rho_1=rho_1, rho_2=rho_2, slope_scale=slope_scale)
+        pending.append(dict(rows=rows, slot=i, wid=wid, e=e, n0=n0, nn=nn, f0=f0, fn=fn,
+                            basis=basis, k_in=k_in, k_out=k_out, s_in=s_in, first_d=first_d,
+                            rho_e=rho_e, rho_1=rho_1, rho_2=rho_2, slope_scale=slope_scale))
         rho_c[rows] = rho_e
         beta_dir[rows] = basis.beta0_hat_out
         phi_dir[rows] = basis.phi_hat_out
         since[rows] = 0.0
-    # s: unfolded distance from each diffraction to the next source point (the next
-    # diffraction or the receiver), from cumulative lengths along the polyline.
-    cum = np.concatenate([np.zeros((p_count, 1)), np.cumsum(seg, axis=1)], axis=1)
+    return pending, first
+
+
+def _next_anchors(g) -> IntArray:
+    """(P, max(w, 1)): for each interaction slot, the polyline index of the next source
+    point after it (the next diffraction, else the receiver)."""
+    p_count, w = g.vertices.shape[0], g.vertices.shape[1]
     anchor_after = np.zeros((p_count, max(w, 1)), np.int64)
     nxt = g.num_interactions + 1
     for i in range(w - 1, -1, -1):
         anchor_after[:, i] = nxt
         is_d = (g.num_interactions > i) & (g.types[:, i] == InteractionType.DIFFRACTION)
         nxt = np.where(is_d, i + 1, nxt)
+    return anchor_after
+
+
+def _edge_columns(wd, pending: list[dict], cum: FloatArray, anchor_after: IntArray
+                  ) -> dict[str, list]:
+    """Per diffraction (one list entry per slot): path, slot, wedge, angles, distance
+    parameter ``L`` and spreading ``A`` (before the transition-zone correction),
+    directions, bases, faces, distances and slope scale."""
     cols: dict[str, list] = {k: [] for k in ("path", "slot", "wedge", "n", "beta0", "phi_prime",
                                              "phi", "L", "A", "k_in", "k_out", "e", "n0", "nn",
                                              "b_in", "p_in", "b_out", "p_out", "f0", "fn",
@@ -280,32 +333,7 @@ def diffraction_geometry(scene, geometry, kinematics) -> DiffractionGeometry:
                          ("s_in", item["s_in"]), ("s_out", s_out),
                          ("slope", item["slope_scale"])):
             cols[key].append(val)
-
-    def cat(key, shape=()):
-        return (np.concatenate(cols[key]) if cols[key] else np.zeros((0,) + shape))
-
-    first = np.where(np.isnan(first), kin.length, first)
-    n_all, phi_all, phip_all = cat("n"), cat("phi"), cat("phi_prime")
-    big_l_all, spread_all = transition_zone_parameters(
-        cat("path").astype(np.int64), cat("slot").astype(np.int64), n_all, phi_all, phip_all,
-        cat("beta0"), cat("L"), cat("A"), cat("s_in"), cat("s_out"))
-    cols["L"], cols["A"] = [big_l_all], [spread_all]
-    role = _slope_roles(cat("path").astype(np.int64), cat("slot").astype(np.int64))
-    slope_scale = np.where(role == 2, cat("slope"), 0.0)
-    offset_m = cat("L") / np.maximum(np.sin(cat("beta0")), 1e-300)   # ~ s s' / (s + s')
-    side = _boundary_sides(g, cat("path").astype(np.int64), cat("slot").astype(np.int64),
-                           n_all, phi_all, phip_all, cat("f0").astype(np.int64),
-                           cat("fn").astype(np.int64), offset_m, float(scene.scale))
-    return DiffractionGeometry(
-        path=cat("path").astype(np.int64), slot=cat("slot").astype(np.int64),
-        wedge=cat("wedge").astype(np.int64), n=cat("n"), beta0=cat("beta0"),
-        phi_prime=cat("phi_prime"), phi=cat("phi"), distance_parameter=cat("L"),
-        spreading=cat("A"), k_in=cat("k_in", (3,)), k_out=cat("k_out", (3,)), e=cat("e", (3,)),
-        n0=cat("n0", (3,)), nn=cat("nn", (3,)), beta_in=cat("b_in", (3,)),
-        phi_in=cat("p_in", (3,)), beta_out=cat("b_out", (3,)), phi_out=cat("p_out", (3,)),
-        face0=cat("f0").astype(np.int64), facen=cat("fn").astype(np.int64), first_length=first,
-        boundary_side=side, slope_role=role, slope_scale=slope_scale)
-
+    return cols
 
 def _pair_rows(path, slot):
     """Row indices (first, second) of the paths with exactly two diffractions."""
