@@ -226,51 +226,14 @@ def trace_free(tunnel: Tunnel, origin: FloatArray, dirs: FloatArray, max_order: 
     h2 = np.zeros(n, dtype=np.uint64)
     canon = np.asarray(tunnel.canonical)
     stats = {"escaped": 0, "lost": 0, "power_cut": 0}
-    neighbours = np.array([[-1 if cap.neighbour is None else cap.neighbour for cap in pair]
-                           for pair in tunnel.caps], dtype=np.int64)
-    flat_walls, curved_walls = [], []
-    for ids in tunnel.cell_surfaces:
-        flat = [i for i in ids if tunnel.surfaces[i].kind in ("plane", "facet")]
-        nrm = np.array([tunnel.surfaces[i].axis for i in flat]).reshape(-1, 3)
-        off = np.array([tunnel.surfaces[i].axis @ tunnel.surfaces[i].point for i in flat])
-        flat_walls.append((np.array(flat, dtype=np.int64), nrm, off.reshape(-1)))
-        curved_walls.append([i for i in ids if i not in flat])
+    neighbours, flat_walls, curved_walls = _cell_walls(tunnel)
     max_steps = int(np.max(max_order, initial=0)) + 4 * len(tunnel.cells) + 8
     for _ in range(max_steps):
         idx = np.flatnonzero(alive)
         if idx.size == 0:
             break
-        t_best = np.full(idx.size, np.inf)
-        what = np.full(idx.size, -1)                 # surface index, or -2 start cap, -3 end cap
-        for c in np.unique(cell[idx]):
-            m = cell[idx] == c
-            sub = idx[m]
-            tb = np.full(sub.size, np.inf)
-            wb = np.full(sub.size, -1)
-            flat_ids, flat_n, flat_off = flat_walls[c]
-            if flat_ids.size:
-                # every flat wall of the cell at once: (rays, walls) exit distances
-                dn = d[sub] @ flat_n.T
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    tt = (flat_off[None, :] - o[sub] @ flat_n.T) / dn
-                tt = np.where((dn < 0.0) & np.isfinite(tt), np.maximum(tt, 0.0), np.inf)
-                k = np.argmin(tt, axis=1)
-                tb = tt[np.arange(sub.size), k]
-                wb = np.where(np.isfinite(tb), flat_ids[k], -1)
-            for si in curved_walls[c]:
-                surf = tunnel.surfaces[si]
-                on = last[sub] == canon[si]
-                ts = tunnel.exit_distance(surf, o[sub], d[sub], on)
-                better = ts < tb
-                tb = np.where(better, ts, tb)
-                wb = np.where(better, si, wb)
-            for k, cap in enumerate(tunnel.caps[c]):
-                tc = plane_exit(cap.point, cap.normal, o[sub], d[sub])
-                better = tc < tb
-                tb = np.where(better, tc, tb)
-                wb = np.where(better, -2 - k, wb)
-            t_best[m] = tb
-            what[m] = wb
+        t_best, what = _next_exits(tunnel, idx, cell, o, d, last, canon, flat_walls,
+                                   curved_walls)
         lost = ~np.isfinite(t_best)
         if np.any(lost):
             stats["lost"] += int(lost.sum())
@@ -318,6 +281,58 @@ def trace_free(tunnel: Tunnel, origin: FloatArray, dirs: FloatArray, max_order: 
                 alive[ri[cut]] = False
     stats["unfinished"] = int(alive.sum())
     return stats
+
+
+def _cell_walls(tunnel: Tunnel):
+    """Per cell: the neighbour across each end cap (-1: open end), its flat walls as one
+    (ids, normals, offsets) block for a vectorised exit test, and its curved walls."""
+    neighbours = np.array([[-1 if cap.neighbour is None else cap.neighbour for cap in pair]
+                           for pair in tunnel.caps], dtype=np.int64)
+    flat_walls, curved_walls = [], []
+    for ids in tunnel.cell_surfaces:
+        flat = [i for i in ids if tunnel.surfaces[i].kind in ("plane", "facet")]
+        nrm = np.array([tunnel.surfaces[i].axis for i in flat]).reshape(-1, 3)
+        off = np.array([tunnel.surfaces[i].axis @ tunnel.surfaces[i].point for i in flat])
+        flat_walls.append((np.array(flat, dtype=np.int64), nrm, off.reshape(-1)))
+        curved_walls.append([i for i in ids if i not in flat])
+    return neighbours, flat_walls, curved_walls
+
+
+def _next_exits(tunnel: Tunnel, idx, cell, o, d, last, canon, flat_walls, curved_walls):
+    """Distance to the next wall or cap of rays ``idx`` in their cells, and what they hit:
+    a surface index, or ``-2 - k`` for cap ``k`` of the cell (inf, -1: nothing)."""
+    t_best = np.full(idx.size, np.inf)
+    what = np.full(idx.size, -1)
+    for c in np.unique(cell[idx]):
+        m = cell[idx] == c
+        sub = idx[m]
+        tb = np.full(sub.size, np.inf)
+        wb = np.full(sub.size, -1)
+        flat_ids, flat_n, flat_off = flat_walls[c]
+        if flat_ids.size:
+            # every flat wall of the cell at once: (rays, walls) exit distances
+            dn = d[sub] @ flat_n.T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tt = (flat_off[None, :] - o[sub] @ flat_n.T) / dn
+            tt = np.where((dn < 0.0) & np.isfinite(tt), np.maximum(tt, 0.0), np.inf)
+            k = np.argmin(tt, axis=1)
+            tb = tt[np.arange(sub.size), k]
+            wb = np.where(np.isfinite(tb), flat_ids[k], -1)
+        for si in curved_walls[c]:
+            surf = tunnel.surfaces[si]
+            on = last[sub] == canon[si]
+            ts = tunnel.exit_distance(surf, o[sub], d[sub], on)
+            better = ts < tb
+            tb = np.where(better, ts, tb)
+            wb = np.where(better, si, wb)
+        for k, cap in enumerate(tunnel.caps[c]):
+            tc = plane_exit(cap.point, cap.normal, o[sub], d[sub])
+            better = tc < tb
+            tb = np.where(better, tc, tb)
+            wb = np.where(better, -2 - k, wb)
+        t_best[m] = tb
+        what[m] = wb
+    return t_best, what
 
 
 def trace_sequence(tunnel: Tunnel, tx: FloatArray, d0: FloatArray, seqs: np.ndarray,
