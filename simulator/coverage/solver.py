@@ -322,44 +322,17 @@ class CoverageSolver:
 
     def _adaptive_band(self, acc: "_Layers", t: int, grid: Grid, live, y0: int, y1: int,
                        warnings, stats) -> None:
+        """Adaptive cells of rows ``y0:y1``: every candidate solved at the corners of the
+        band's live cells (and a halo row); cells a candidate reaches at all four corners
+        with powers within ``refine_db`` take their mean, the others (and steep fields)
+        are refined at ``sub_samples**2`` points."""
         ny, nx = grid.shape
-        h = float(grid.cell_m)
         h0, h1 = max(0, y0 - 1), min(ny, y1 + 1)
-        # Corner lattice (ny + 1, nx + 1); only corners of live cells (band and halo) are solved.
         cells_band = h0 * nx + np.flatnonzero(live[h0 * nx:h1 * nx])
         if not len(cells_band):
             return
-        iy, ix = np.divmod(cells_band, nx)
-        corner_ids = np.unique(np.concatenate([(iy + a) * (nx + 1) + (ix + b)
-                                               for a in (0, 1) for b in (0, 1)]))
-        cy, cx = np.divmod(corner_ids, nx + 1)
-        corners = np.stack([grid.x[0] - h / 2 + cx * h, grid.y[0] - h / 2 + cy * h,
-                            np.full(len(cx), grid.height_m)], axis=1)
-        SHARED["points"] = corners
-        results = run_tasks(points_task, chunks(len(corners), self.tile_size), self.workers)
-        keys, cells, powers = [], [], []
-        for rx, key, a, _, warn, st in results:
-            warnings.update(warn)
-            merge_stats(stats, st)
-            keys.append(key)
-            cells.append(corner_ids[rx])
-            powers.append(np.abs(a) ** 2)
-        key = np.concatenate(keys)
-        corner = np.concatenate(cells)
-        p = np.concatenate(powers)
-        # Each corner is shared by up to four cells (those of the band and its halo).
-        ky, kx = np.divmod(corner, nx + 1)
-        key4, cell4, p4 = [], [], []
-        for a in (0, 1):
-            for b in (0, 1):
-                cyy, cxx = ky - a, kx - b
-                ok = (cyy >= h0) & (cyy < h1) & (cxx >= 0) & (cxx < nx)
-                c = cyy[ok] * nx + cxx[ok]
-                ok2 = live[c]
-                key4.append(key[ok][ok2])
-                cell4.append(c[ok2])
-                p4.append(p[ok][ok2])
-        key4, cell4, p4 = np.concatenate(key4), np.concatenate(cell4), np.concatenate(p4)
+        key, corner, p = self._corner_powers(grid, cells_band, warnings, stats)
+        key4, cell4, p4 = _corner_cells(key, corner, p, grid.shape, h0, h1, live)
         n_cells = ny * nx
         pair = (key4 + 1) * n_cells + cell4
         uniq, inv = np.unique(pair, return_inverse=True)
@@ -390,25 +363,14 @@ class CoverageSolver:
         steep_own = np.flatnonzero(steep & own[:len(steep)])
         stats["cells_x_candidates_steep"] = (stats.get("cells_x_candidates_steep", 0)
                                              + len(steep_own))
-        contrib_key, contrib_cell, contrib = [pair_key[full]], [pair_cell[full]], [total[full] / 4]
         stats["cells_x_candidates_full"] = stats.get("cells_x_candidates_full", 0) + len(full)
         stats["cells_x_candidates_refined"] = (stats.get("cells_x_candidates_refined", 0)
                                                + len(part))
+        contrib = [(pair_key[full], pair_cell[full], total[full] / 4)]
         if len(part):
-            k = self.sub_samples
-            k2 = k * k
-            SHARED.update(grid=grid, k=k, pair_key=pair_key[part], pair_cell=pair_cell[part],
-                           pair_every=every[part])
-            results = run_tasks(pairs_task, chunks(len(part), max(1, PAIR_CHUNK // k2)),
-                                 self.workers)
-            for cells, kk, count, p, warn, st in results:
-                warnings.update(warn)
-                merge_stats(stats, st)
-                contrib_key.append(kk)
-                contrib_cell.append(cells)
-                contrib.append(p * count / k2)
-        ck, cc, cv = (np.concatenate(contrib_key), np.concatenate(contrib_cell),
-                      np.concatenate(contrib))
+            contrib += self._refined(grid, pair_key[part], pair_cell[part], every[part],
+                                     warnings, stats)
+        ck, cc, cv = (np.concatenate([c[i] for c in contrib]) for i in range(3))
         # One contribution per (candidate, cell).
         uniq, inv = np.unique((ck + 1) * n_cells + cc, return_inverse=True)
         value = np.bincount(inv.reshape(-1), weights=cv, minlength=len(uniq))
@@ -417,6 +379,61 @@ class CoverageSolver:
         np.add.at(acc.counts[t], cc, 1)
         acc.strongest_update(t, cc, value, ck, SHARED["tree"])
 
+    def _corner_powers(self, grid: Grid, cells: IntArray, warnings, stats):
+        """Every candidate solved at the corners of ``cells`` (corner lattice
+        (ny + 1, nx + 1)): per path its candidate key, corner id and power [1]."""
+        nx = grid.shape[1]
+        h = float(grid.cell_m)
+        iy, ix = np.divmod(cells, nx)
+        corner_ids = np.unique(np.concatenate([(iy + a) * (nx + 1) + (ix + b)
+                                               for a in (0, 1) for b in (0, 1)]))
+        cy, cx = np.divmod(corner_ids, nx + 1)
+        corners = np.stack([grid.x[0] - h / 2 + cx * h, grid.y[0] - h / 2 + cy * h,
+                            np.full(len(cx), grid.height_m)], axis=1)
+        SHARED["points"] = corners
+        results = run_tasks(points_task, chunks(len(corners), self.tile_size), self.workers)
+        keys, ids, powers = [], [], []
+        for rx, key, a, _, warn, st in results:
+            warnings.update(warn)
+            merge_stats(stats, st)
+            keys.append(key)
+            ids.append(corner_ids[rx])
+            powers.append(np.abs(a) ** 2)
+        return np.concatenate(keys), np.concatenate(ids), np.concatenate(powers)
+
+    def _refined(self, grid: Grid, pair_key, pair_cell, pair_every, warnings, stats) -> list:
+        """(candidate, cell) pairs solved at ``sub_samples**2`` points per cell: one
+        ``(keys, cells, mean power)`` contribution per task."""
+        k = self.sub_samples
+        k2 = k * k
+        SHARED.update(grid=grid, k=k, pair_key=pair_key, pair_cell=pair_cell,
+                      pair_every=pair_every)
+        results = run_tasks(pairs_task, chunks(len(pair_key), max(1, PAIR_CHUNK // k2)),
+                            self.workers)
+        out = []
+        for cells, kk, count, p, warn, st in results:
+            warnings.update(warn)
+            merge_stats(stats, st)
+            out.append((kk, cells, p * count / k2))
+        return out
+
+
+def _corner_cells(key, corner, p, shape, h0: int, h1: int, live):
+    """Each corner's paths attributed to the up to four live cells (rows ``h0:h1``) that
+    share the corner: per entry the candidate key, cell and power."""
+    ny, nx = shape
+    ky, kx = np.divmod(corner, nx + 1)
+    key4, cell4, p4 = [], [], []
+    for a in (0, 1):
+        for b in (0, 1):
+            cyy, cxx = ky - a, kx - b
+            ok = (cyy >= h0) & (cyy < h1) & (cxx >= 0) & (cxx < nx)
+            c = cyy[ok] * nx + cxx[ok]
+            ok2 = live[c]
+            key4.append(key[ok][ok2])
+            cell4.append(c[ok2])
+            p4.append(p[ok][ok2])
+    return np.concatenate(key4), np.concatenate(cell4), np.concatenate(p4)
 
 def _diffracted(tree: PathTree, key: IntArray) -> npt.NDArray[np.bool_]:
     """(len(key),) whether each candidate key (-1: LOS) has a diffraction."""
