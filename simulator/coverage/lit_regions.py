@@ -487,39 +487,8 @@ def _raster(xy, ring_start, ring_sign, cand_ring, cand_box, x0, y0, h, out_start
         i1 = cand_box[c, 1]
         j0 = cand_box[c, 2]
         j1 = cand_box[c, 3]
-        ni = i1 - i0 + 1
-        nj = j1 - j0 + 1
-        touched = np.zeros((nj, ni), dtype=np.bool_)
-        eps = 1e-9 * h
-        # Supercover of every boundary segment: per column slab, the rows its y-range spans.
-        for r in range(cand_ring[c], cand_ring[c + 1]):
-            a = ring_start[r]
-            b = ring_start[r + 1]
-            for v in range(a, b):
-                w = v + 1 if v + 1 < b else a
-                xa = (xy[v, 0] - x0) / h
-                ya = (xy[v, 1] - y0) / h
-                xb = (xy[w, 0] - x0) / h
-                yb = (xy[w, 1] - y0) / h
-                lo = min(xa, xb) - eps
-                hi = max(xa, xb) + eps
-                ca = max(i0, int(np.floor(lo)))
-                cb = min(i1, int(np.floor(hi)))
-                for i in range(ca, cb + 1):
-                    s0 = max(lo, float(i))
-                    s1 = min(hi, float(i + 1))
-                    if xb != xa:
-                        ta = min(max((s0 - xa) / (xb - xa), 0.0), 1.0)
-                        tb = min(max((s1 - xa) / (xb - xa), 0.0), 1.0)
-                        ya_ = ya + ta * (yb - ya)
-                        yb_ = ya + tb * (yb - ya)
-                    else:
-                        ya_ = ya
-                        yb_ = yb
-                    ra = max(j0, int(np.floor(min(ya_, yb_) - eps)))
-                    rb = min(j1, int(np.floor(max(ya_, yb_) + eps)))
-                    for j in range(ra, rb + 1):
-                        touched[j - j0, i - i0] = True
+        touched = _boundary_cells(xy, ring_start, cand_ring[c], cand_ring[c + 1], x0, y0, h,
+                                  i0, i1, j0, j1)
         k = out_start[c]
         for j in range(j0, j1 + 1):
             for i in range(i0, i1 + 1):
@@ -534,7 +503,7 @@ def _raster(xy, ring_start, ring_sign, cand_ring, cand_box, x0, y0, h, out_start
                     sy = 0.0
                     for r in range(cand_ring[c], cand_ring[c + 1]):
                         ar, mx, my = ring_box_moments(xy, ring_start[r], ring_start[r + 1],
-                                                        bx0, by0, bx0 + h, by0 + h, buf_a, buf_b)
+                                                      bx0, by0, bx0 + h, by0 + h, buf_a, buf_b)
                         area += ring_sign[r] * ar
                         sx += ring_sign[r] * mx
                         sy += ring_sign[r] * my
@@ -548,27 +517,70 @@ def _raster(xy, ring_start, ring_sign, cand_ring, cand_box, x0, y0, h, out_start
                         out_cx[k] = sx / area
                         out_cy[k] = sy / area
                         out_full[k] = False
-                else:
-                    # Untouched by the boundary: all in or all out; crossing number at the centre.
-                    px = bx0 + 0.5 * h
-                    py = by0 + 0.5 * h
-                    inside = False
-                    for r in range(cand_ring[c], cand_ring[c + 1]):
-                        a = ring_start[r]
-                        b = ring_start[r + 1]
-                        for v in range(a, b):
-                            w = v + 1 if v + 1 < b else a
-                            if (xy[v, 1] > py) != (xy[w, 1] > py):
-                                xc = xy[v, 0] + (py - xy[v, 1]) * (xy[w, 0] - xy[v, 0]) / \
-                                    (xy[w, 1] - xy[v, 1])
-                                if xc > px:
-                                    inside = not inside
-                    if inside:
-                        out_frac[k] = 1.0
-                        out_cx[k] = px
-                        out_cy[k] = py
-                        out_full[k] = True
+                elif _inside_rings(xy, ring_start, cand_ring[c], cand_ring[c + 1],
+                                   bx0 + 0.5 * h, by0 + 0.5 * h):
+                    # untouched by the boundary: all in (or all out, as preset)
+                    out_frac[k] = 1.0
+                    out_cx[k] = bx0 + 0.5 * h
+                    out_cy[k] = by0 + 0.5 * h
+                    out_full[k] = True
                 k += 1
+
+
+@jit
+def _boundary_cells(xy, ring_start, r0, r1, x0, y0, h, i0, i1, j0, j1):
+    """(rows, columns) of the box ``i0..i1`` x ``j0..j1``: the cells the boundary of rings
+    ``r0:r1`` passes through (the supercover of every boundary segment: per column slab,
+    the rows its y-range spans, widened by 1e-9 of a cell)."""
+    touched = np.zeros((j1 - j0 + 1, i1 - i0 + 1), dtype=np.bool_)
+    eps = 1e-9 * h
+    for r in range(r0, r1):
+        a = ring_start[r]
+        b = ring_start[r + 1]
+        for v in range(a, b):
+            w = v + 1 if v + 1 < b else a
+            xa = (xy[v, 0] - x0) / h
+            ya = (xy[v, 1] - y0) / h
+            xb = (xy[w, 0] - x0) / h
+            yb = (xy[w, 1] - y0) / h
+            lo = min(xa, xb) - eps
+            hi = max(xa, xb) + eps
+            ca = max(i0, int(np.floor(lo)))
+            cb = min(i1, int(np.floor(hi)))
+            for i in range(ca, cb + 1):
+                s0 = max(lo, float(i))
+                s1 = min(hi, float(i + 1))
+                if xb != xa:
+                    ta = min(max((s0 - xa) / (xb - xa), 0.0), 1.0)
+                    tb = min(max((s1 - xa) / (xb - xa), 0.0), 1.0)
+                    ya_ = ya + ta * (yb - ya)
+                    yb_ = ya + tb * (yb - ya)
+                else:
+                    ya_ = ya
+                    yb_ = yb
+                ra = max(j0, int(np.floor(min(ya_, yb_) - eps)))
+                rb = min(j1, int(np.floor(max(ya_, yb_) + eps)))
+                for j in range(ra, rb + 1):
+                    touched[j - j0, i - i0] = True
+    return touched
+
+
+@jit
+def _inside_rings(xy, ring_start, r0, r1, px, py):
+    """Whether ``(px, py)`` is inside rings ``r0:r1`` (crossing number: outer rings and
+    holes alike)."""
+    inside = False
+    for r in range(r0, r1):
+        a = ring_start[r]
+        b = ring_start[r + 1]
+        for v in range(a, b):
+            w = v + 1 if v + 1 < b else a
+            if (xy[v, 1] > py) != (xy[w, 1] > py):
+                xc = xy[v, 0] + (py - xy[v, 1]) * (xy[w, 0] - xy[v, 0]) / \
+                    (xy[w, 1] - xy[v, 1])
+                if xc > px:
+                    inside = not inside
+    return inside
 
 
 # ------------------------------------------------------------------ unfolding
