@@ -556,6 +556,32 @@ def build_tunnel(profile: RectangularProfile | CircularProfile,
     for role in need:
         if role not in materials:
             raise TunnelGeometryError(f"tunnel materials: missing {role!r}")
+    cells, length = _cells(sections)
+    surfaces: list[Surface] = []
+    cell_surfaces: list[tuple[int, ...]] = []
+    caps: list[tuple[Cap, Cap]] = []
+    for ci, c in enumerate(cells):
+        own = []
+        for kw in _cell_walls(profile, c, f"section{c.section}/cell{ci}"):
+            surfaces.append(Surface(index=len(surfaces), cell=ci, section=c.section, **kw))
+            own.append(len(surfaces) - 1)
+        cell_surfaces.append(tuple(own))
+        end_heading = c.heading + c.turn * c.angle
+        if c.turn == 0:
+            end = c.start + c.length * _tangent(c.heading)
+        else:
+            end = c.centre - c.turn * c.radius * _left(end_heading)
+        caps.append((Cap(c.start.copy(), _tangent(c.heading), ci - 1 if ci > 0 else None),
+                     Cap(end, -_tangent(end_heading), ci + 1 if ci + 1 < len(cells) else None)))
+    return Tunnel(profile=profile, sections=tuple(sections), materials=dict(materials),
+                  cells=tuple(cells), surfaces=tuple(surfaces), caps=tuple(caps),
+                  cell_surfaces=tuple(cell_surfaces),
+                  canonical=_canonical_ids(surfaces, max(length, 1.0)))
+
+
+def _cells(sections) -> tuple[list[_Cell], float]:
+    """The convex cells of the axis, section after section (bends split into pieces of at
+    most ``_MAX_CELL_ANGLE``), and the axis length [m]."""
     cells: list[_Cell] = []
     start = np.array([0.0, 0.0, 0.0])
     heading = 0.0
@@ -576,63 +602,50 @@ def build_tunnel(profile: RectangularProfile | CircularProfile,
             heading = heading + turn * piece
             start = centre - turn * sec.radius * _left(heading)
             s0 += sec.radius * piece
-    surfaces: list[Surface] = []
-    cell_surfaces: list[tuple[int, ...]] = []
-    caps: list[tuple[Cap, Cap]] = []
+    return cells, s0
+
+
+def _cell_walls(profile: RectangularProfile | CircularProfile, c: _Cell, base: str) -> list[dict]:
+    """The surfaces of one cell (keyword arguments of :class:`Surface`): floor, ceiling and
+    side walls (planes, or cylinders in a bend) of a rectangular profile; the arch
+    (cylinder, or torus in a bend) and the floor of a circular one."""
     zc = profile.axis_height
-    for ci, c in enumerate(cells):
-        own: list[int] = []
-
-        def add(**kw) -> None:
-            surfaces.append(Surface(index=len(surfaces), cell=ci, section=c.section, **kw))
-            own.append(len(surfaces) - 1)
-
-        base = f"section{c.section}/cell{ci}"
-        if isinstance(profile, RectangularProfile):
-            hw = profile.half_width
-            add(kind="plane", role="floor", name=f"{base}/floor", point=np.zeros(3),
-                axis=np.array([0.0, 0.0, 1.0]))
-            add(kind="plane", role="ceiling", name=f"{base}/ceiling",
-                point=np.array([0.0, 0.0, profile.height]), axis=np.array([0.0, 0.0, -1.0]))
-            if c.turn == 0:
-                left = _left(c.heading)
-                add(kind="plane", role="walls", name=f"{base}/left", point=c.start + hw * left,
-                    axis=-left)
-                add(kind="plane", role="walls", name=f"{base}/right", point=c.start - hw * left,
-                    axis=left)
-            else:
-                ctr = np.array([c.centre[0], c.centre[1], 0.0])
-                zax = np.array([0.0, 0.0, 1.0])
-                add(kind="cylinder", role="walls", name=f"{base}/inner", point=ctr, axis=zax,
-                    radius=c.radius - hw, air_inside=False)
-                add(kind="cylinder", role="walls", name=f"{base}/outer", point=ctr, axis=zax,
-                    radius=c.radius + hw, air_inside=True)
-        else:
-            if c.turn == 0:
-                p = c.start.copy()
-                p[2] = zc
-                add(kind="cylinder", role="walls", name=f"{base}/arch", point=p,
-                    axis=_tangent(c.heading), radius=profile.radius, air_inside=True)
-            else:
-                ctr = np.array([c.centre[0], c.centre[1], zc])
-                add(kind="torus", role="walls", name=f"{base}/arch", point=ctr,
-                    axis=np.array([0.0, 0.0, 1.0]), radius=c.radius,
-                    minor_radius=profile.radius)
-            if profile.floor_height > 0:
-                add(kind="plane", role="floor", name=f"{base}/floor", point=np.zeros(3),
-                    axis=np.array([0.0, 0.0, 1.0]))
-        cell_surfaces.append(tuple(own))
-        end_heading = c.heading + c.turn * c.angle
+    out: list[dict] = []
+    if isinstance(profile, RectangularProfile):
+        hw = profile.half_width
+        out.append(dict(kind="plane", role="floor", name=f"{base}/floor", point=np.zeros(3),
+                        axis=np.array([0.0, 0.0, 1.0])))
+        out.append(dict(kind="plane", role="ceiling", name=f"{base}/ceiling",
+                        point=np.array([0.0, 0.0, profile.height]),
+                        axis=np.array([0.0, 0.0, -1.0])))
         if c.turn == 0:
-            end = c.start + c.length * _tangent(c.heading)
+            left = _left(c.heading)
+            out.append(dict(kind="plane", role="walls", name=f"{base}/left",
+                            point=c.start + hw * left, axis=-left))
+            out.append(dict(kind="plane", role="walls", name=f"{base}/right",
+                            point=c.start - hw * left, axis=left))
         else:
-            end = c.centre - c.turn * c.radius * _left(end_heading)
-        caps.append((Cap(c.start.copy(), _tangent(c.heading), ci - 1 if ci > 0 else None),
-                     Cap(end, -_tangent(end_heading), ci + 1 if ci + 1 < len(cells) else None)))
-    return Tunnel(profile=profile, sections=tuple(sections), materials=dict(materials),
-                  cells=tuple(cells), surfaces=tuple(surfaces), caps=tuple(caps),
-                  cell_surfaces=tuple(cell_surfaces),
-                  canonical=_canonical_ids(surfaces, max(s0, 1.0)))
+            ctr = np.array([c.centre[0], c.centre[1], 0.0])
+            zax = np.array([0.0, 0.0, 1.0])
+            out.append(dict(kind="cylinder", role="walls", name=f"{base}/inner", point=ctr,
+                            axis=zax, radius=c.radius - hw, air_inside=False))
+            out.append(dict(kind="cylinder", role="walls", name=f"{base}/outer", point=ctr,
+                            axis=zax, radius=c.radius + hw, air_inside=True))
+        return out
+    if c.turn == 0:
+        p = c.start.copy()
+        p[2] = zc
+        out.append(dict(kind="cylinder", role="walls", name=f"{base}/arch", point=p,
+                        axis=_tangent(c.heading), radius=profile.radius, air_inside=True))
+    else:
+        ctr = np.array([c.centre[0], c.centre[1], zc])
+        out.append(dict(kind="torus", role="walls", name=f"{base}/arch", point=ctr,
+                        axis=np.array([0.0, 0.0, 1.0]), radius=c.radius,
+                        minor_radius=profile.radius))
+    if profile.floor_height > 0:
+        out.append(dict(kind="plane", role="floor", name=f"{base}/floor", point=np.zeros(3),
+                        axis=np.array([0.0, 0.0, 1.0])))
+    return out
 
 
 def _canonical_ids(surfaces: list[Surface], size: float) -> tuple[int, ...]:
