@@ -251,81 +251,25 @@ class TunnelSolver:
 
     # -- stage 1 --------------------------------------------------------------------
     def _launch(self, tunnel, tx, rxs, dirs, alpha, f_thr, stats) -> dict:
+        """Trace the launched rays freely and collect every (ray, receiver) whose
+        reception sphere a segment (or its continuation) passes; one candidate per
+        receiver, reflection sequence and direction bin, the nearest miss first."""
         n = dirs.shape[0]
         kmax = int(self.max_reflections)
         history = np.full((n, max(kmax, 1)), -1, dtype=np.int32)
-        # receivers sorted along their principal direction, for the interval search
-        centre = rxs.mean(axis=0)
-        if rxs.shape[0] > 1:
-            _, _, vt = np.linalg.svd(rxs - centre, full_matrices=False)
-            axis = vt[0]
-        else:
-            axis = np.array([1.0, 0.0, 0.0])
-        u = (rxs - centre) @ axis
-        order_rx = np.argsort(u)
-        u_sorted = u[order_rx]
-        factor = self.sphere_factor * alpha
-        found: list[tuple[np.ndarray, ...]] = []
-        bin_size = self.direction_bin * alpha
-
-        def on_segment(sg: Segments) -> None:
-            if sg.ray.size == 0:
-                return
-            # the segment and its straight continuation by one more segment length: a
-            # ray near an exact path may be cut by another wall before it reaches the
-            # receiver; its continuation in the space unfolded by its reflections so far
-            # still passes near the receiver, and refinement then finds that path.
-            reach = (1.0 + self.continuation) * sg.length
-            end_dx = sg.dX + reach[:, None, None] * sg.dD
-            sig = np.maximum(sigma_max(sg.dX, sg.d), sigma_max(end_dx, sg.d))
-            r_seg = factor * np.maximum(sg.l0 + reach, sig)
-            uo = (sg.o - centre) @ axis
-            u1 = uo + reach * (sg.d @ axis)
-            lo = np.searchsorted(u_sorted, np.minimum(uo, u1) - r_seg, side="left")
-            hi = np.searchsorted(u_sorted, np.maximum(uo, u1) + r_seg, side="right")
-            cnt = hi - lo
-            total = int(cnt.sum())
-            if total == 0:
-                return
-            seg = np.repeat(np.arange(sg.ray.size), cnt)
-            offs = np.cumsum(cnt) - cnt
-            k = lo[seg] + (np.arange(total) - offs[seg])
-            rx_i = order_rx[k]
-            rel = rxs[rx_i] - sg.o[seg]
-            s = np.clip(np.einsum("ij,ij->i", rel, sg.d[seg]), 0.0, reach[seg])
-            dist = np.linalg.norm(rel - s[:, None] * sg.d[seg], axis=1)
-            r_pair = factor * np.maximum(sg.l0[seg] + s, sig[seg])
-            hit = dist <= r_pair
-            if not np.any(hit):
-                return
-            seg, rx_i, miss = seg[hit], rx_i[hit], dist[hit] / r_pair[hit]
-            found.append((sg.ray[seg], rx_i, sg.order[seg], sg.h1[seg], sg.h2[seg], miss))
-
-        power_fn = None
-        floor = None
-        if self.min_power_db is not None:
-            if f_thr is None:
-                raise TunnelInputError("min_power_db needs frequency_hz in the call")
-            floor = 10.0 ** (self.min_power_db / 10.0)
-
-            def power_fn(surf, cosi):
-                mat = tunnel.materials[surf.role]
-                th = np.arccos(np.clip(cosi, 0.0, 1.0))
-                c = (stack_coefficients(mat, f_thr, th) if isinstance(mat, LayerStack)
-                     else fresnel_coefficients(mat.eta(f_thr), th))
-                return 0.5 * (np.abs(c.r_te) ** 2 + np.abs(c.r_tm) ** 2)
-
-        tr = trace_free(tunnel, tx, dirs, np.full(n, kmax), on_segment, power_floor=floor,
-                         power_fn=power_fn, history=history)
+        spheres = _ReceptionSpheres(rxs, self.sphere_factor * alpha, self.continuation)
+        floor, power_fn = _power_threshold(tunnel, self.min_power_db, f_thr)
+        tr = trace_free(tunnel, tx, dirs, np.full(n, kmax), spheres.collect, power_floor=floor,
+                        power_fn=power_fn, history=history)
         stats.update({f"launch_{k}": v for k, v in tr.items()})
-        if not found:
+        if not spheres.found:
             stats["candidates_raw"] = 0
             return {"ray": np.zeros(0, int), "rx": np.zeros(0, int), "order": np.zeros(0, int),
                     "seq": np.zeros((0, max(kmax, 1)), int), "dir": np.zeros((0, 3)),
                     "h1": np.zeros(0, np.uint64), "h2": np.zeros(0, np.uint64)}
-        ray, rx_i, order, h1, h2, miss = (np.concatenate(x) for x in zip(*found))
+        ray, rx_i, order, h1, h2, miss = (np.concatenate(x) for x in zip(*spheres.found))
         stats["candidates_raw"] = int(ray.size)
-        dbin = np.floor(dirs[ray] / bin_size).astype(np.int64)
+        dbin = np.floor(dirs[ray] / (self.direction_bin * alpha)).astype(np.int64)
         keys = np.stack([rx_i, order, h1.view(np.int64), h2.view(np.int64),
                          dbin[:, 0], dbin[:, 1], dbin[:, 2]], axis=1)
         srt = np.lexsort((miss,) + tuple(keys[:, c] for c in range(keys.shape[1] - 1, -1, -1)))
@@ -496,6 +440,81 @@ class TunnelSolver:
             trace_free(tunnel, tx, d, order.astype(np.int64), on_segment, history=history)
         return ok, history, h1, h2
 
+
+
+class _ReceptionSpheres:
+    """Reception spheres of the receivers, tested against every traced segment.
+
+    Receivers are sorted along their principal direction for an interval search. A
+    segment is tested with its straight continuation by ``continuation`` times its
+    length: a ray near an exact path may be cut by another wall before it reaches the
+    receiver; its continuation in the space unfolded by its reflections so far still
+    passes near the receiver, and refinement then finds that path. The sphere radius is
+    ``factor * max(L, sigma)`` (``factor`` = sphere factor times the launch spacing).
+    """
+
+    def __init__(self, rxs: FloatArray, factor: float, continuation: float) -> None:
+        self.rxs, self.factor, self.continuation = rxs, factor, continuation
+        self.centre = rxs.mean(axis=0)
+        if rxs.shape[0] > 1:
+            _, _, vt = np.linalg.svd(rxs - self.centre, full_matrices=False)
+            self.axis = vt[0]
+        else:
+            self.axis = np.array([1.0, 0.0, 0.0])
+        u = (rxs - self.centre) @ self.axis
+        self.order = np.argsort(u)
+        self.u_sorted = u[self.order]
+        self.found: list[tuple[np.ndarray, ...]] = []
+
+    def collect(self, sg: Segments) -> None:
+        """Record (ray, receiver, order, hashes, relative miss) of the hits of ``sg``."""
+        if sg.ray.size == 0:
+            return
+        factor, centre, axis = self.factor, self.centre, self.axis
+        reach = (1.0 + self.continuation) * sg.length
+        end_dx = sg.dX + reach[:, None, None] * sg.dD
+        sig = np.maximum(sigma_max(sg.dX, sg.d), sigma_max(end_dx, sg.d))
+        r_seg = factor * np.maximum(sg.l0 + reach, sig)
+        uo = (sg.o - centre) @ axis
+        u1 = uo + reach * (sg.d @ axis)
+        lo = np.searchsorted(self.u_sorted, np.minimum(uo, u1) - r_seg, side="left")
+        hi = np.searchsorted(self.u_sorted, np.maximum(uo, u1) + r_seg, side="right")
+        cnt = hi - lo
+        total = int(cnt.sum())
+        if total == 0:
+            return
+        seg = np.repeat(np.arange(sg.ray.size), cnt)
+        offs = np.cumsum(cnt) - cnt
+        k = lo[seg] + (np.arange(total) - offs[seg])
+        rx_i = self.order[k]
+        rel = self.rxs[rx_i] - sg.o[seg]
+        s = np.clip(np.einsum("ij,ij->i", rel, sg.d[seg]), 0.0, reach[seg])
+        dist = np.linalg.norm(rel - s[:, None] * sg.d[seg], axis=1)
+        r_pair = factor * np.maximum(sg.l0[seg] + s, sig[seg])
+        hit = dist <= r_pair
+        if not np.any(hit):
+            return
+        seg, rx_i, miss = seg[hit], rx_i[hit], dist[hit] / r_pair[hit]
+        self.found.append((sg.ray[seg], rx_i, sg.order[seg], sg.h1[seg], sg.h2[seg], miss))
+
+
+def _power_threshold(tunnel: Tunnel, min_power_db: float | None, frequency_hz: float | None):
+    """``(floor, power_fn)`` for :func:`trace_free`: rays stop when the product of their
+    reflection powers ``(|r_TE|^2 + |r_TM|^2) / 2`` at ``frequency_hz`` falls below
+    ``min_power_db``; ``(None, None)`` without a threshold."""
+    if min_power_db is None:
+        return None, None
+    if frequency_hz is None:
+        raise TunnelInputError("min_power_db needs frequency_hz in the call")
+
+    def power_fn(surf, cosi):
+        mat = tunnel.materials[surf.role]
+        th = np.arccos(np.clip(cosi, 0.0, 1.0))
+        c = (stack_coefficients(mat, frequency_hz, th) if isinstance(mat, LayerStack)
+             else fresnel_coefficients(mat.eta(frequency_hz), th))
+        return 0.5 * (np.abs(c.r_te) ** 2 + np.abs(c.r_tm) ** 2)
+
+    return 10.0 ** (min_power_db / 10.0), power_fn
 
 
 def _lm_step(Ja, ea, da, lam, axis, b1, b2):
