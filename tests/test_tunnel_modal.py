@@ -184,7 +184,7 @@ def test_strong_bend_vertical_polarisation(strong_bend):
 
 
 def test_mode_sum_reference_matches_the_image_method():
-    """The mode-sum reference (tests/tunnel_reference.py) against the image method of a
+    """The mode-sum reference (references/tunnel_modes.py) against the image method of a
     4 m x 3 m rock tunnel at 900 MHz, 150 m from the source, where many modes still
     interfere: within 0.3 dB for both polarisations (measured 0.06-0.26 dB at 150-300 m),
     which checks its normalisation and modal losses independently of the solver."""

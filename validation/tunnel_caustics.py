@@ -7,7 +7,7 @@ axis, 31 receivers at 400-1000 m; 2.4 GHz: the same scaled by 1/2 across (radius
 31 receivers at 250-600 m. 30 reflections, 250 000 rays in a 14-degree cone. Compared
 along the axis:
 
-- ``mode sum``: the mode sum of tests/tunnel_reference.py (Marcatili-Schmeltzer modes,
+- ``mode sum``: the mode sum of references/tunnel_modes.py (Marcatili-Schmeltzer modes,
   normalisation checked against the image method of a rectangular tunnel);
 - ``GO``: the engine (ray-tube amplitudes, caustic phases, cap ``|det J| >= lambda L``);
 - ``KL (Airy pairs)``: the pairs of rays of one reflection order whose caustic counts

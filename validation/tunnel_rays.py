@@ -2,7 +2,7 @@
 
 Straight rectangular tunnel (4 m x 3 m, concrete, 2.4 GHz, H and V), transmitter at
 x = 2 m, 9 receivers on a line from 25 m to 400 m; up to 10 reflections. The
-reference is the image method of tests/tunnel_reference.py (exact, independent
+reference is the image method of references/tunnel_modes.py (exact, independent
 code): for each number of launched rays, the fraction of the 221 image paths per
 receiver that the launcher + refinement finds, the largest error of the received
 power along the axis [dB], and the wall time (same machine, same run).

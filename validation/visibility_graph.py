@@ -1,6 +1,6 @@
 """Visibility graph benchmark: build time, arcs kept, candidate sequences, path-solver speed-up.
 
-For each scene (the generated office floor of ``tests/visibility_scenes.py`` and
+For each scene (the generated office floor of ``references/visibility_scenes.py`` and
 the shipped street canyon) this prints
 
 - the graph build: nodes, side-rule pairs, verdicts (visible with witness,
