@@ -121,6 +121,6 @@ def ir(scene: str = typer.Argument(..., help="Scene file, shipped scene name, or
     for w in res.warnings:
         out_console.print(f"[yellow]warning:[/] {w}", highlight=False)
     if png and "png" not in files:
-        out_console.print("[yellow]warning:[/] matplotlib is not installed (validation extra): "
+        out_console.print("[yellow]warning:[/] matplotlib is not installed (pip install matplotlib): "
                           "no h.png", highlight=False)
     out_console.print("wrote " + ", ".join(str(p) for p in files.values()))
