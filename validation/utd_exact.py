@@ -5,28 +5,9 @@ case, the largest relative error of the total field (geometrical optics + UTD,
 :mod:`raypath.physics.utd`) against the exact solution over a ring of observation angles at
 each distance from the edge, and writes ``validation/out/utd_exact.png``.
 
-Exact references (references/wedge_exact.py, independent of :mod:`raypath.physics.utd`):
-
-- :func:`sommerfeld_half_plane`: Sommerfeld's closed form for a plane wave on a
-  perfectly conducting half-plane, through the Fresnel integrals of
-  ``scipy.special.fresnel``;
-- :func:`wedge_series_plane_wave` and :func:`wedge_series_line_source`: the
-  eigenfunction (Bessel-Fourier) series for a perfectly conducting wedge of exterior
-  angle ``n pi``, soft (Dirichlet) and hard (Neumann).
-
-Conventions are those of :mod:`raypath.physics.utd`: exp(+j omega t), angles from the 0-face,
-a plane wave arriving from direction ``phi'`` is ``exp(j k rho cos(phi - phi'))`` (unit
-amplitude at the edge), a line source is ``H0^(2)(k R)``.
-
-References
-----------
-.. [1] A. Sommerfeld, "Mathematische Theorie der Diffraction", Math. Ann. 47, 1896;
-   in this time convention ``u = exp(jk rho cos(phi - phi')) G(xi_-) -+
-   exp(jk rho cos(phi + phi')) G(xi_+)``, ``G(xi) = exp(j pi/4)/sqrt(pi)
-   int_{-inf}^{xi} exp(-j tau^2) d tau``, ``xi_-+ = sqrt(2 k rho) cos((phi -+ phi')/2)``.
-.. [2] J. J. Bowman, T. B. A. Senior and P. L. E. Uslenghi, "Electromagnetic and
-   Acoustic Scattering by Simple Shapes", North-Holland, 1969, Ch. 6 (wedge
-   eigenfunction series), conjugated to exp(+j omega t).
+The exact references (Sommerfeld's half-plane, the wedge eigenfunction series for
+plane waves and line sources) and their conventions are in references/wedge_exact.py,
+independent of :mod:`raypath.physics.utd`.
 """
 
 from __future__ import annotations
