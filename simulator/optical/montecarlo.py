@@ -142,7 +142,7 @@ def _receiver_points(opt: OpticalScene, j: int, n: int, rng: np.random.Generator
     if not len(tris):
         return (np.broadcast_to(rx.position, (n, 3)), np.broadcast_to(rx.normal, (n, 3)),
                 rx.area_m2, np.full(n, opt.receiver_face[j]))
-    area = opt._triangle_area[tris]
+    area = opt.triangle_areas[tris]
     pick = tris[np.minimum(np.searchsorted(np.cumsum(area) / area.sum(), rng.random(n)),
                            len(tris) - 1)]
     c = opt.scene.corners[pick]

@@ -80,7 +80,7 @@ def _tessellate(opt: OpticalScene, tris: IntArray, level: int):
     pts = (c[:, None, 0] + bu[None, :, None] * (c[:, None, 1] - c[:, None, 0])
            + bv[None, :, None] * (c[:, None, 2] - c[:, None, 0]))
     k = len(bu)
-    area = np.repeat(opt._triangle_area[tris] / level ** 2, k)
+    area = np.repeat(opt.triangle_areas[tris] / level ** 2, k)
     return (pts.reshape(-1, 3), np.repeat(opt.normal[tris], k, axis=0), area,
             np.repeat(opt.scene.faces.triangle_face[tris], k))
 

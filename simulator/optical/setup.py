@@ -204,10 +204,11 @@ class OpticalScene:
         tris = self.receiver_triangles[j]
         if len(tris) == 0:
             return self.receivers[j].area_m2
-        return float(self._triangle_area[tris].sum())
+        return float(self.triangle_areas[tris].sum())
 
     @property
-    def _triangle_area(self) -> FloatArray:
+    def triangle_areas(self) -> FloatArray:
+        """Area of every scene triangle (T,) [m^2]."""
         c = self.scene.corners
         return 0.5 * np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)
 

@@ -146,7 +146,9 @@ class FaceGeometry:
         return np.concatenate([self.hull, seg], axis=0)
 
     @cached_property
-    def _gram(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    def gram(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Per face triangle (F, k): the Gram entries ``e1.e1``, ``e1.e2``, ``e2.e2`` of its
+        edge vectors and their determinant, for barycentric point-in-triangle tests."""
         d00 = np.einsum("fki,fki->fk", self.tri_e1, self.tri_e1)
         d01 = np.einsum("fki,fki->fk", self.tri_e1, self.tri_e2)
         d11 = np.einsum("fki,fki->fk", self.tri_e2, self.tri_e2)
@@ -159,7 +161,7 @@ class FaceGeometry:
         two triangles of one face is inside (once: the face is one primitive).
         """
         inside = np.zeros(len(points), dtype=bool)
-        d00, d01, d11, den = self._gram
+        d00, d01, d11, den = self.gram
         for slot in range(self.tri_a.shape[1]):
             rows = np.flatnonzero(~inside & (self.num_triangles[face] > slot))
             if not len(rows):

@@ -126,7 +126,7 @@ def backtrack(geometry, tx, rx, faces, types, images, cidx, ridx, tol: float, ep
     ``geometry`` is a :class:`raypath.simulator.paths.candidates.FaceGeometry`; the other arguments
     are those of :func:`raypath.simulator.paths.image_method.solve_pairs`.
     """
-    d00, d01, d11, den = geometry._gram
+    d00, d01, d11, den = geometry.gram
     n = len(cidx)
     ok = np.zeros(n, dtype=np.bool_)
     pts = np.zeros((n, faces.shape[1], 3))
