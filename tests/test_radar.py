@@ -134,6 +134,20 @@ def test_background_subtraction_removes_static_echoes(tmp_path):
         rd.moved_scene(scene, "sofa", [0, 0, 0.1])
 
 
+def test_bscan_to_dict_and_save(tmp_path):
+    import json
+
+    scene = small_scene(tmp_path)
+    positions = rd.track_positions([-0.1, -0.15, 1.0], [0.1, -0.15, 1.0], 0.1)
+    scan = rd.acquire(scene, fast_radar(), positions)
+    doc = json.loads(json.dumps(scan.to_dict(), allow_nan=False))
+    assert np.array(doc["r"]["re"]).shape == scan.r.shape
+    with np.load(scan.save(tmp_path / "scan.npz")) as z:
+        np.testing.assert_array_equal(z["r"], scan.r)
+    folder = scan.save(tmp_path / "scan")
+    assert {p.name for p in folder.iterdir()} == {"bscan.npz", "bscan.png"}
+
+
 def test_quasi_monostatic_radar_sees_the_direct_coupling(tmp_path):
     scene = small_scene(tmp_path)
     radar = fast_radar(baseline_m=0.1)
