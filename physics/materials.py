@@ -26,11 +26,14 @@ References
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 import numpy.typing as npt
+
+from raypath.physics.keys import suggestion, unknown_key_message
 
 EPSILON_0 = 8.8541878128e-12
 """Vacuum permittivity [F/m] (CODATA 2018)."""
@@ -357,8 +360,8 @@ class MaterialRegistry:
             return self._by_name[name]
         except KeyError:
             raise UnknownMaterialError(
-                f"unknown material {name!r}; known materials: {', '.join(self.names())}"
-            ) from None
+                f"unknown material {name!r}{suggestion(name, self.names())}; known materials: "
+                f"{', '.join(self.names())}") from None
 
     def items(self) -> Mapping[str, Material]:
         return dict(self._by_name)
@@ -399,21 +402,32 @@ def material_from_spec(spec: str | Mapping | Sequence, name: str = "user",
         spec = {"layers": spec}
     if not isinstance(spec, Mapping):
         raise MaterialParameterError(f"material {name!r}: unsupported specification {spec!r}")
+    message = unknown_key_message(spec, MATERIAL_SPEC_KEYS, f"material {name!r}")
+    if message:
+        raise MaterialParameterError(message)
     thickness = spec.get("thickness", spec.get("thickness_m"))
+    if thickness is not None:
+        thickness = _spec_number(thickness, name, "thickness", "m")
     if "layers" in spec:
+        if not isinstance(spec["layers"], Sequence) or isinstance(spec["layers"], str):
+            raise MaterialParameterError(f"layer stack {name!r}: layers must be a list of "
+                                         f"[material, thickness_m]")
         layers = []
         for item in spec["layers"]:
-            if not (isinstance(item, Sequence) and len(item) == 2):
+            if not (isinstance(item, Sequence) and not isinstance(item, str) and len(item) == 2):
                 raise MaterialParameterError(
                     f"layer stack {name!r}: each layer is [material, thickness_m], got {item!r}")
             layer = material_from_spec(item[0], name=f"{name}/{item[0]}", known=known)
             if isinstance(layer, LayerStack):
                 raise MaterialParameterError(f"layer stack {name!r}: layers cannot be stacks")
-            layers.append((layer, float(item[1])))
+            layers.append((layer, _spec_number(item[1], name, "layer thickness", "m")))
         return LayerStack(name=name, layers=tuple(layers))
     if "eps_r" in spec:
-        return ConstantMaterial(name=name, relative_permittivity=float(spec["eps_r"]),
-                                conductivity_s_per_m=float(spec.get("sigma", 0.0)),
+        return ConstantMaterial(name=name,
+                                relative_permittivity=_spec_number(spec["eps_r"], name, "eps_r",
+                                                                   "1"),
+                                conductivity_s_per_m=_spec_number(spec.get("sigma", 0.0), name,
+                                                                  "sigma", "S/m"),
                                 thickness_m=float(DEFAULT_THICKNESS_M if thickness is None
                                                   else thickness))
     if "material" in spec:
@@ -424,3 +438,21 @@ def material_from_spec(spec: str | Mapping | Sequence, name: str = "user",
     raise MaterialParameterError(
         f"material {name!r}: give a name, {{eps_r, sigma[, thickness]}} or {{layers: [...]}}; "
         f"got {dict(spec)!r}")
+
+
+MATERIAL_SPEC_KEYS = ("material", "eps_r", "sigma", "thickness", "thickness_m", "layers")
+"""The keys of a material mapping in scene files."""
+
+
+def _spec_number(value, name: str, field: str, unit: str) -> float:
+    """A finite number from a material specification, or a MaterialParameterError naming
+    the field and its unit."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise MaterialParameterError(f"material {name!r}: {field} must be a number [{unit}], "
+                                     f"got {value!r}") from None
+    if not math.isfinite(x):
+        raise MaterialParameterError(f"material {name!r}: {field} must be finite [{unit}], "
+                                     f"got {value!r}")
+    return x

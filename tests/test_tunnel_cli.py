@@ -63,7 +63,7 @@ def test_issue_format_and_user_materials():
      "itu_cheese"),
     ({"profile": {"shape": "rectangular", "width": 4, "height": 3},
       "sections": [{"kind": "straight", "length": 10}], "materials": {"roof": "itu_glass"}},
-     "unknown role"),
+     "unknown key 'roof'"),
     ({"profile": {"shape": "rectangular", "width": 4, "height": 3, "radius": 2},
       "sections": [{"kind": "straight", "length": 10}]}, "unknown key"),
 ])

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from raypath.physics.keys import unknown_key_message
 from raypath.physics.materials import (MaterialParameterError, SurfaceMaterial,
                                        UnknownMaterialError, material_from_spec)
 from raypath.simulator.errors import SceneError
@@ -45,6 +46,27 @@ from raypath.simulator.scene.model import Device, MeshObject
 from raypath.simulator.scene.shapes import BOX_SIDES, box_mesh, cylinder_mesh, quad_mesh
 
 SCENE_FILE_SUFFIXES = (".yaml", ".yml", ".json")
+SCENE_KEYS = ("name", "description", "materials", "objects", "transmitters", "receivers",
+              "optical", "radar", "tunnel")
+"""Top-level keys of a scene file (``tunnel`` is read by the tunnel loader)."""
+OBJECT_KEYS = ("name", "box", "quad", "cylinder", "mesh", "material", "thickness",
+               "reflectance", "transform")
+BOX_KEYS = ("min", "max", "sides", "inward")
+CYLINDER_KEYS = ("centre", "radius", "z", "segments")
+TRANSFORM_KEYS = ("scale", "rotate_z_deg", "translate")
+DEVICE_KEYS = ("name", "position", "power_dbm", "antenna", "orientation_deg")
+"""Keys of a transmitter or receiver (those beyond name and position are kept as properties)."""
+OPTICAL_KEYS = ("sources", "receivers", "surfaces")
+DEFAULT_MATERIAL = "itu_concrete"
+"""The material of an object that names none (with a warning in the scene's warnings)."""
+
+
+def check_keys(mapping: Any, allowed, where: str) -> None:
+    """A SceneError naming the first unknown key of ``mapping`` (with a suggestion)."""
+    if isinstance(mapping, dict):
+        message = unknown_key_message(mapping, allowed, where)
+        if message:
+            raise SceneError(message)
 
 
 def read_description(path: Path) -> dict[str, Any]:
@@ -70,36 +92,44 @@ def load_description_objects(path: Path, data: dict[str, Any]) -> tuple[
         list[MeshObject], dict[str, Any], list[str]]:
     """Mesh objects, devices/extras and warnings of a parsed scene description."""
     where = str(path)
+    check_keys(data, SCENE_KEYS, where)
+    check_keys(data.get("optical"), OPTICAL_KEYS, f"{where}: optical")
     known: dict[str, SurfaceMaterial] = {}
+    if not isinstance(data.get("materials") or {}, dict):
+        raise SceneError(f"{where}: 'materials' must be a mapping of name: specification")
     for name, spec in (data.get("materials") or {}).items():
         known[name] = _material(spec, name, known, where)
     entries = data.get("objects")
     if not isinstance(entries, list) or not entries:
         raise SceneError(f"{where}: 'objects' must be a non-empty list")
     objects: list[MeshObject] = []
+    warnings: list[str] = []
     for k, entry in enumerate(entries):
         if not isinstance(entry, dict):
             raise SceneError(f"{where}: object #{k} must be a mapping")
         name = str(entry.get("name", f"object_{k}"))
+        check_keys(entry, OBJECT_KEYS, f"{where}: object {name!r}")
+        if "material" not in entry:
+            warnings.append(f"object {name!r} names no material: {DEFAULT_MATERIAL} assumed")
         objects.extend(_object(path, entry, name, known))
     devices = {
         "transmitters": _devices(data.get("transmitters"), "transmitters", where),
         "receivers": _devices(data.get("receivers"), "receivers", where),
         "extras": {k: data[k] for k in ("optical", "description", "radar") if k in data},
     }
-    return objects, devices, []
+    return objects, devices, warnings
 
 
 def _material(spec: Any, name: str, known: dict, where: str) -> SurfaceMaterial:
     try:
         return material_from_spec(spec, name=name, known=known)
     except (UnknownMaterialError, MaterialParameterError) as exc:
-        raise SceneError(f"{where}: material {name!r}: {exc}") from None
+        raise SceneError(f"{where}: {exc}") from None
 
 
 def _object(path: Path, entry: dict, name: str, known: dict) -> list[MeshObject]:
     where = f"{path}: object {name!r}"
-    spec = entry.get("material", "itu_concrete")
+    spec = entry.get("material", DEFAULT_MATERIAL)
     material = _material(spec, spec if isinstance(spec, str) else name, known, str(path))
     if "thickness" in entry:
         try:
@@ -108,7 +138,11 @@ def _object(path: Path, entry: dict, name: str, known: dict) -> list[MeshObject]
             raise SceneError(f"{where}: thickness: {exc}") from None
     reflectance = entry.get("reflectance")
     if reflectance is not None:
-        reflectance = float(reflectance)
+        try:
+            reflectance = float(reflectance)
+        except (TypeError, ValueError):
+            raise SceneError(f"{where}: reflectance must be a number in [0, 1], "
+                             f"got {reflectance!r}") from None
         if not 0.0 <= reflectance <= 1.0:
             raise SceneError(f"{where}: reflectance must be in [0, 1], got {reflectance}")
     shapes = [k for k in ("box", "quad", "cylinder", "mesh") if k in entry]
@@ -118,6 +152,7 @@ def _object(path: Path, entry: dict, name: str, known: dict) -> list[MeshObject]
     try:
         if "box" in entry:
             b = entry["box"]
+            check_keys(b, BOX_KEYS, f"{where}: box")
             v, t = box_mesh(np.asarray(b["min"], float), np.asarray(b["max"], float),
                             sides=b.get("sides", BOX_SIDES), inward=bool(b.get("inward", False)))
             parts = [(name, v, t)]
@@ -126,6 +161,7 @@ def _object(path: Path, entry: dict, name: str, known: dict) -> list[MeshObject]
             parts = [(name, v, t)]
         elif "cylinder" in entry:
             c = entry["cylinder"]
+            check_keys(c, CYLINDER_KEYS, f"{where}: cylinder")
             v, t = cylinder_mesh(np.asarray(c["centre"], float), float(c["radius"]),
                                  tuple(c["z"]), c.get("segments", 16))
             parts = [(name, v, t)]
@@ -133,8 +169,10 @@ def _object(path: Path, entry: dict, name: str, known: dict) -> list[MeshObject]
             mesh_path = (path.parent / str(entry["mesh"])).resolve()
             raw = read_triangles(mesh_path)
             parts = [(name if len(raw) == 1 else f"{name}/{n}", v, t) for n, v, t in raw]
-    except (KeyError, TypeError, ValueError) as exc:
-        raise SceneError(f"{where}: {type(exc).__name__}: {exc}") from None
+    except KeyError as exc:
+        raise SceneError(f"{where}: missing {exc.args[0]!r}") from None
+    except (TypeError, ValueError) as exc:
+        raise SceneError(f"{where}: {exc}") from None
     transform = _transform(entry.get("transform"), where)
     inward = bool(entry.get("box", {}).get("inward", False)) if "box" in entry else False
     return [MeshObject(name=n, vertices=transform(v), triangles=t, material=material,
@@ -144,6 +182,7 @@ def _object(path: Path, entry: dict, name: str, known: dict) -> list[MeshObject]
 def _transform(spec: dict | None, where: str):
     if not spec:
         return lambda v: v
+    check_keys(spec, TRANSFORM_KEYS, f"{where}: transform")
     try:
         scale = float(spec.get("scale", 1.0))
         angle = np.radians(float(spec.get("rotate_z_deg", 0.0)))
@@ -164,6 +203,9 @@ def _devices(spec: Any, kind: str, where: str) -> list[Device]:
         raise SceneError(f"{where}: {kind} must be a list of {{name, position}}")
     out = []
     for k, d in enumerate(spec):
+        if not isinstance(d, dict):
+            raise SceneError(f"{where}: {kind}[{k}] must be a mapping {{name, position}}")
+        check_keys(d, DEVICE_KEYS, f"{where}: {kind}[{k}]")
         try:
             pos = tuple(float(x) for x in d["position"])
         except (KeyError, TypeError, ValueError):

@@ -34,7 +34,8 @@ import numpy as np
 from raypath.physics.materials import (MaterialParameterError, UnknownMaterialError,
                                        material_from_spec)
 from raypath.simulator.errors import SceneError
-from raypath.simulator.io.scene_file import read_description
+from raypath.physics.keys import unknown_key_message
+from raypath.simulator.io.scene_file import SCENE_KEYS, read_description
 from raypath.visibility.tunnel_geometry import (CircularProfile, CurvedSection,
                                                 RectangularProfile, StraightSection, Tunnel,
                                                 TunnelGeometryError, build_tunnel)
@@ -96,6 +97,8 @@ def tunnel_from_description(data: dict[str, Any], where: str = "tunnel"
                             ) -> tuple[Tunnel, list[str]]:
     """Build a tunnel from a parsed description (the mapping holding ``tunnel:``)."""
     spec = _mapping(data.get("tunnel"), "'tunnel'", where)
+    _only(data, set(SCENE_KEYS), "the file", where)
+    _only(spec, {"profile", "sections", "materials"}, "tunnel", where)
     prof = _mapping(spec.get("profile"), "tunnel.profile", where)
     shape = prof.get("shape")
     warnings: list[str] = []
@@ -132,10 +135,7 @@ def tunnel_from_description(data: dict[str, Any], where: str = "tunnel"
     mats = spec.get("materials", "itu_concrete")
     if not isinstance(mats, dict) or "eps_r" in mats or "layers" in mats or "material" in mats:
         mats = {r: mats for r in _ROLES if r != "ceiling" or shape == "rectangular"}
-    unknown = set(mats) - set(_ROLES)
-    if unknown:
-        raise SceneError(f"{where}: tunnel.materials: unknown role(s) {sorted(unknown)} "
-                         f"(use walls, floor, ceiling)")
+    _only(mats, set(_ROLES), "tunnel.materials", where)
     materials = {}
     for role in _ROLES:
         if role not in mats:
@@ -158,10 +158,9 @@ def tunnel_from_description(data: dict[str, Any], where: str = "tunnel"
 
 
 def _only(spec: dict, allowed: set, what: str, where: str) -> None:
-    extra = set(spec) - allowed
-    if extra:
-        raise SceneError(f"{where}: {what}: unknown key(s) {sorted(extra)} "
-                         f"(allowed: {sorted(allowed)})")
+    message = unknown_key_message(spec, allowed, f"{where}: {what}")
+    if message:
+        raise SceneError(message)
 
 
 def _material(spec: Any, role: str, where: str):
