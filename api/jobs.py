@@ -196,17 +196,13 @@ def compute_paths(request: dict[str, Any]):
 
 
 def run_paths(request: dict[str, Any], out_dir: Path, progress) -> dict[str, float]:
-    import io
-
     from raypath.simulator.io.files import write_atomic
-    from raypath.simulator.io.paths_io import pathset_to_json, write_paths_npz
+    from raypath.simulator.io.paths_io import paths_npz_bytes, pathset_to_json
 
     t0 = time.perf_counter()
     paths = compute_paths(request)
     t1 = time.perf_counter()
-    buf = io.BytesIO()
-    write_paths_npz(paths, buf)
-    write_atomic(out_dir / "result.npz", buf.getvalue())
+    write_atomic(out_dir / "result.npz", paths_npz_bytes(paths))
     write_atomic(out_dir / "result.json", json.dumps(pathset_to_json(paths),
                                                      allow_nan=False).encode())
     return {"solve_s": t1 - t0, "write_s": time.perf_counter() - t1}

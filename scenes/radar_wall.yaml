@@ -35,3 +35,9 @@ radar:
   baseline_m: 0.0
   antenna: radar_horn_pattern.csv
   boresight: [0, 1, 0]
+  # through the wall and back, and the first target-wall multiple (T R R R T)
+  max_reflections: 3
+  max_transmissions: 2
+  max_depth: 5
+  surface_model: multilayer
+  pruning: graph

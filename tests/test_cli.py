@@ -55,5 +55,5 @@ def test_console_script_quiet_when_not_a_terminal():
     exe = Path(sys.executable).parent / "raypath"
     out = subprocess.run([str(exe), "info", "two_rooms"], capture_output=True, text=True,
                          check=True)
-    assert out.stderr == ""  # no progress bar when not on a terminal
+    assert "progress:" not in out.stderr  # a quick load logs no progress when piped
     assert "partition" in out.stdout

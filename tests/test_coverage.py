@@ -5,8 +5,9 @@ import pytest
 
 from raypath.physics.materials import SPEED_OF_LIGHT, get_material
 from raypath.physics.multilayer import sionna_slab_coefficients
-from raypath.simulator.coverage.grid import inside_closed_bodies, plane_grid, point_grid
+from raypath.simulator.coverage.grid import plane_grid, point_grid
 from raypath.simulator.coverage.solver import CoverageSolver
+from raypath.simulator.scene.checks import inside_closed_bodies
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import box_mesh, quad_mesh
 from references.scene_builders import street_scene

@@ -8,7 +8,8 @@ from raypath.physics.materials import SPEED_OF_LIGHT, get_material
 from raypath.simulator.coverage import area as coverage_area
 from raypath.simulator.coverage.grid import plane_grid
 from raypath.simulator.coverage.solver import CoverageSolver
-from raypath.simulator.coverage.tree import path_tree, resolve_pruning
+from raypath.simulator.coverage.tree import path_tree
+from raypath.simulator.paths.pruning import resolve_pruning
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import box_mesh, quad_mesh
 from raypath.visibility import compiled

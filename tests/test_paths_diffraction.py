@@ -32,7 +32,7 @@ from raypath.simulator.scene.devices import Receivers, Transmitter
 from raypath.simulator.scene.model import MeshObject, build_scene
 from references import wedge_exact
 from references.diffraction_cases import (PEC, field, on_edges, quad, two_screens,
-                                         two_screens_dd_sweep)
+                                          two_screens_dd_sweep)
 from references.knife_edge import fresnel_kirchhoff_double
 
 

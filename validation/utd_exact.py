@@ -22,9 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from references.wedge_exact import (observation_angles, sommerfeld_half_plane, utd_total_line_source,  # noqa: E402
-                                    utd_total_plane_wave, wedge_series_line_source,
-                                    wedge_series_plane_wave)
+from references.wedge_exact import (observation_angles, sommerfeld_half_plane,  # noqa: E402
+                                    utd_total_line_source, utd_total_plane_wave,
+                                    wedge_series_line_source, wedge_series_plane_wave)
 
 
 # --------------------------------------------------------------------------------------

@@ -1,22 +1,46 @@
-"""Helpers shared by CLI commands: scene loading with a progress bar, one-line errors."""
+"""What every command shares: one vocabulary of parsing, errors, warnings, progress and outputs.
+
+- User errors are one line on stderr, ``error: OPTION VALUE: what is wrong (unit, range)``,
+  exit status 2 (:func:`user_errors`); no traceback and no class name.
+- Warnings are printed as ``warning: ...`` lines and kept for the summary (:class:`Report`).
+- Long operations show a rich bar with the elapsed and remaining time on a terminal,
+  and log ``progress`` lines to stderr otherwise, every ``RAYPATH_PROGRESS_S`` seconds
+  (default 10) at most (:func:`progress_bar`).
+- Every command that writes files writes them into ``--out DIR`` together with
+  ``summary.json``; ``--json`` prints that summary on stdout (:meth:`Report.finish`).
+- Frequencies accept SI suffixes: ``3.5e9``, ``3.5GHz``, ``900 MHz``, ``2.4g`` are all
+  hertz values (:func:`parse_frequency`).
+"""
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import re
 import sys
+import time
 from contextlib import contextmanager
-from typing import Iterator
+from pathlib import Path
+from typing import Any, Iterator
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from raypath.physics.materials import MaterialParameterError, UnknownMaterialError
 from raypath.simulator.errors import RaypathError
 
-err_console = Console(stderr=True)
-out_console = Console()
+err_console = Console(stderr=True, highlight=False, soft_wrap=True)
+out_console = Console(highlight=False)
 
 USER_ERRORS = (RaypathError, UnknownMaterialError, MaterialParameterError)
+
+
+def fail(message: str) -> typer.Exit:
+    """Print one ``error:`` line and return the exit (status 2) to raise."""
+    err_console.print(f"[bold red]error:[/] {escape(message)}")
+    return typer.Exit(code=2)
 
 
 @contextmanager
@@ -25,43 +49,108 @@ def user_errors() -> Iterator[None]:
     try:
         yield
     except USER_ERRORS as exc:
-        err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
-        raise typer.Exit(code=2) from None
+        raise fail(str(exc)) from None
 
 
-@contextmanager
-def progress_bar(description: str) -> Iterator:
-    """A rich progress callback ``(stage, fraction)`` on a terminal; silent otherwise."""
-    if not err_console.is_terminal:
-        yield None
-        return
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
-                  console=err_console, transient=True) as bar:
-        task = bar.add_task(description, total=1.0)
-
-        def update(stage: str, fraction: float) -> None:
-            bar.update(task, completed=fraction, description=f"{description}: {stage}")
-
-        yield update
-
-
-def load_scene_cli(spec: str):
-    """Load a scene for a command, with a progress bar on a terminal."""
-    from raypath.simulator.io.scenes import load_scene
-
-    with progress_bar(f"loading {spec}") as progress:
-        return load_scene(spec, progress=progress)
+def warn(message: str) -> None:
+    """One ``warning:`` line on stderr."""
+    err_console.print(f"[yellow]warning:[/] {escape(message)}")
 
 
 def is_terminal() -> bool:
     return sys.stdout.isatty()
 
 
+def _clock(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    minutes, sec = divmod(int(round(seconds)), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}:{minutes:02d}:{sec:02d}" if hours else f"{minutes}:{sec:02d}"
+
+
+class _ProgressLog:
+    """Progress lines for logs (not a terminal): the first after ``interval`` seconds, then
+    at most one every ``interval`` seconds, and a last one at 100 % (quick runs say
+    nothing)."""
+
+    def __init__(self, description: str, interval: float) -> None:
+        self.description, self.interval = description, interval
+        self.t0 = time.monotonic()
+        self.last = self.t0
+        self.spoke = False
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        now = time.monotonic()
+        if fraction >= 1.0 and not self.spoke:
+            return
+        if now - self.last < self.interval and fraction < 1.0:
+            return
+        self.last, self.spoke = now, True
+        elapsed = now - self.t0
+        left = ""
+        if 0.0 < fraction < 1.0:
+            left = f", about {_clock(elapsed * (1.0 - fraction) / fraction)} left"
+        print(f"progress: {self.description}: {stage} {100 * fraction:.0f}% "
+              f"(elapsed {_clock(elapsed)}{left})", file=sys.stderr, flush=True)
+
+
+@contextmanager
+def progress_bar(description: str) -> Iterator:
+    """A progress callback ``(stage, fraction)``: a rich bar with elapsed time and ETA on
+    a terminal, rate-limited ``progress:`` lines on stderr otherwise."""
+    if not err_console.is_terminal:
+        yield _ProgressLog(description, float(os.environ.get("RAYPATH_PROGRESS_S", "10")))
+        return
+    from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
+                               TimeRemainingColumn)
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                  TextColumn("left"), TimeRemainingColumn(), console=err_console,
+                  transient=True) as bar:
+        task = bar.add_task(escape(description), total=1.0)
+
+        def update(stage: str, fraction: float) -> None:
+            bar.update(task, completed=fraction, description=escape(f"{description}: {stage}"))
+
+        yield update
+
+
+def load_scene_cli(spec: str):
+    """Load a scene for a command, with progress on a long load."""
+    from raypath.simulator.io.scenes import load_scene
+
+    with progress_bar(f"loading {spec}") as progress:
+        return load_scene(spec, progress=progress)
+
+
+_SI = {"": 1.0, "k": 1e3, "m": 1e6, "g": 1e9, "t": 1e12}
+_FREQUENCY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([kKmMgGtT]?)"
+                        r"(?:[hH][zZ])?\s*$")
+
+
+def parse_frequency(text: str | float, option: str = "--frequency") -> float:
+    """A frequency in hertz from ``3.5e9``, ``3.5GHz``, ``3.5 GHz``, ``900MHz``, ``2.4g``.
+
+    The suffix letter scales (k, M, G, T, any case: a frequency has no milli); ``Hz`` is
+    optional. The value must be finite and positive (a RaypathError naming ``option``).
+    """
+    if isinstance(text, (int, float)):
+        value = float(text)
+    else:
+        match = _FREQUENCY.match(str(text))
+        if not match:
+            raise RaypathError(f"{option} {text!r}: not a frequency; give hertz (3.5e9) or "
+                               f"an SI suffix (3.5GHz, 900MHz)")
+        value = float(match.group(1)) * _SI[match.group(2).lower()]
+    if not (math.isfinite(value) and value > 0):
+        raise RaypathError(f"{option} {text!r}: must be a positive, finite frequency [Hz]")
+    return value
+
+
 def parse_vector(text: str, option: str, n: int = 3) -> list[float]:
     """``"1,2,3"`` -> [1.0, 2.0, 3.0] for option ``option``; a RaypathError naming it otherwise."""
-    parts = [p for p in text.replace(" ", "").split(",") if p]
+    parts = [p for p in str(text).replace(" ", "").split(",") if p]
     try:
         values = [float(p) for p in parts]
     except ValueError:
@@ -72,17 +161,73 @@ def parse_vector(text: str, option: str, n: int = 3) -> list[float]:
     return values
 
 
-def devices(loaded, tx: str | None, receivers: list[list[float]],
-            rx_hint: str = "--rx X,Y,Z") -> tuple[list[float], list[list[float]]]:
-    """Transmitter and receiver positions [m]: the options', else the scene file's first
-    transmitter and all its receivers; a RaypathError naming the missing option otherwise."""
-    if tx is not None:
-        tx_pos = parse_vector(tx, "--tx")
-    elif loaded.transmitters:
-        tx_pos = list(loaded.transmitters[0].position)
-    else:
-        raise RaypathError("give --tx X,Y,Z (the scene has no transmitter)")
-    points = receivers or [list(d.position) for d in loaded.receivers]
-    if not points:
-        raise RaypathError(f"give {rx_hint} (the scene has no receiver)")
-    return tx_pos, points
+def parse_count(text: str, option: str, low: int, high: int) -> int:
+    """An integer in ``[low, high]`` for ``option``, else a RaypathError with the range."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise RaypathError(f"{option} {text!r}: N must be an integer") from None
+    if not low <= n <= high:
+        raise RaypathError(f"{option} {text!r}: N must lie in [{low}, {high:,}], got {n}")
+    return n
+
+
+class Report:
+    """The summary of one command run: its figures, the files it wrote and its warnings.
+
+    Warnings are printed when added and kept; :meth:`finish` writes ``summary.json``
+    into the output folder (when there is one) and prints the summary as JSON on
+    stdout with ``--json``.
+    """
+
+    def __init__(self, command: str, as_json: bool = False) -> None:
+        self.command, self.as_json = command, as_json
+        self.data: dict[str, Any] = {"command": command}
+        self.warnings: list[str] = []
+        self.files: list[str] = []
+        self.t0 = time.perf_counter()
+
+    def warn(self, message: str) -> None:
+        if message not in self.warnings:
+            self.warnings.append(message)
+            warn(message)
+
+    def warn_all(self, messages) -> None:
+        for m in messages or ():
+            self.warn(str(m))
+
+    def say(self, text: str) -> None:
+        """A line of the human-readable summary (stdout; stderr with ``--json``)."""
+        (err_console if self.as_json else out_console).print(text)
+
+    def finish(self, out_dir: Path | None = None, **figures: Any) -> dict[str, Any]:
+        """Write ``summary.json`` (into ``out_dir``) and print it with ``--json``."""
+        from raypath.simulator.io.files import json_bytes, write_atomic
+
+        self.data.update(figures)
+        self.data["warnings"] = list(self.warnings)
+        self.data["seconds"] = round(time.perf_counter() - self.t0, 3)
+        if out_dir is not None:
+            path = Path(out_dir) / "summary.json"
+            self.data["files"] = [*self.files, str(path)]
+            write_atomic(path, json_bytes(self.data))
+        if self.as_json:
+            typer.echo(json_bytes(self.data).decode())
+        return self.data
+
+
+def out_folder(out: Path) -> Path:
+    """``--out DIR``, created; a RaypathError naming it when it is a file or cannot be made."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise RaypathError(f"--out {str(out)!r}: is a file; give a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RaypathError(f"--out {str(out)!r}: cannot create the folder "
+                           f"({exc.strerror or exc})") from None
+    return out
+
+
+def dump_json(data: Any) -> str:
+    return json.dumps(data, indent=2, allow_nan=False)

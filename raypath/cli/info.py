@@ -2,25 +2,25 @@
 
 from __future__ import annotations
 
-import json
-
-import typer
+from rich.markup import escape
 from rich.table import Table
 
-from raypath.cli.common import load_scene_cli, out_console, user_errors
+from raypath.cli import options as opt
+from raypath.cli.common import dump_json, load_scene_cli, out_console, user_errors, warn
 
 
-def info(scene: str = typer.Argument(..., help="Scene file, shipped scene name, or sionna:NAME."),
-         as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON.")) -> None:
+def info(scene: opt.SceneArg, as_json: opt.Json = False) -> None:
     """Print triangles, faces, wedges, materials, bounds and the content hash of SCENE."""
+    import typer
+
     with user_errors():
         loaded = load_scene_cli(scene)
         summary = loaded.summary()
     if as_json:
-        typer.echo(json.dumps(summary, indent=2))
+        typer.echo(dump_json(summary))
         return
     lo, hi = summary["bounds_m"]
-    out_console.print(f"[bold]{summary['name']}[/]  hash {summary['content_hash']}")
+    out_console.print(f"[bold]{escape(summary['name'])}[/]  hash {summary['content_hash']}")
     out_console.print(f"triangles {summary['triangles']}  faces {summary['faces']}  "
                       f"wedges {summary['wedges']}  objects {summary['objects']}")
     if summary["wedge_n_histogram"]:
@@ -39,4 +39,4 @@ def info(scene: str = typer.Argument(..., help="Scene file, shipped scene name, 
         if summary[d]:
             out_console.print(f"{d}: {', '.join(summary[d])}")
     for w in summary["warnings"]:
-        out_console.print(f"[yellow]warning:[/] {w}", highlight=False)
+        warn(w)

@@ -16,11 +16,13 @@ fov_deg: 85}"``); repeat them for several (SIMO/MIMO). Writes ``h.csv``, ``h.npz
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
+import numpy as np
 import typer
 
-from raypath.cli.common import load_scene_cli, out_console, progress_bar, user_errors
+from raypath.cli import options as opt
+from raypath.cli.common import Report, load_scene_cli, out_folder, progress_bar, user_errors
 
 
 def _mapping(text: str, what: str) -> dict[str, Any]:
@@ -39,48 +41,64 @@ def _mapping(text: str, what: str) -> dict[str, Any]:
     return value
 
 
-def ir(scene: str = typer.Argument(..., help="Scene file, shipped scene name, or sionna:NAME."),
-       source: list[str] = typer.Option(None, "--source",
-                                        help="Source mapping (position, direction, "
-                                             "lambertian_order, power_w); repeatable."),
-       receiver: list[str] = typer.Option(None, "--receiver",
-                                          help="Receiver mapping (position, normal, area_m2, "
-                                               "fov_deg, filter_gain, concentrator, "
-                                               "concentrator_index, surface); repeatable."),
-       method: str = typer.Option("receiver", "--method", help="emitter | receiver"),
-       paths: int = typer.Option(100_000, "--paths", min=1,
-                                 help="Paths per source (emitter) or per receiver (receiver)."),
-       bounces: int = typer.Option(10, "--bounces", min=0, max=10_000,
-                                   help="Bounce budget K: orders 0..K."),
-       bin_width: float = typer.Option(0.2e-9, "--bin-width", help="Histogram bin width [s]."),
-       t_max: float | None = typer.Option(None, "--t-max",
-                                          help="End of the time grid [s] (default: long enough "
-                                               "for every path of K bounces)."),
-       seed: int | None = typer.Option(None, "--seed", help="Seed (numpy SeedSequence)."),
-       roulette: bool = typer.Option(True, "--roulette/--no-roulette",
-                                     help="Russian roulette on the reflectance (else weights "
-                                          "decay and every path runs K bounces)."),
-       default_reflectance: float | None = typer.Option(
-           None, "--default-reflectance", help="Lambertian reflectance of objects without one."),
-       pulse: Path | None = typer.Option(None, "--pulse",
-                                         help="CSV t_s,power_w of the transmitted pulse: writes "
-                                              "the received waveform (pair 0, 0)."),
-       png: bool = typer.Option(True, "--png/--no-png", help="Write h.png (needs matplotlib)."),
-       out: Path = typer.Option(Path("ir-out"), "--out", help="Output folder."),
-) -> None:
+def ir(scene: opt.SceneArg,
+       source: Annotated[list[str] | None, typer.Option(
+           "--source", metavar="MAPPING",
+           help="Source mapping (position [m], direction, lambertian_order, power_w [W]); "
+                "repeatable (default: the scene's optical sources).")] = None,
+       receiver: Annotated[list[str] | None, typer.Option(
+           "--receiver", metavar="MAPPING",
+           help="Receiver mapping (position [m], normal, area_m2 [m^2], fov_deg [deg], "
+                "filter_gain, concentrator, concentrator_index, surface); repeatable (default: "
+                "the scene's optical receivers).")] = None,
+       method: Annotated[str, typer.Option("--method", metavar="emitter|receiver",
+                                           help="Trace from the emitters or the "
+                                                "receivers.")] = "receiver",
+       paths: Annotated[int, typer.Option(
+           "--paths", min=1, max=10**10,
+           help="Paths per source (emitter) or per receiver (receiver) [1-1e10].")] = 100_000,
+       bounces: Annotated[int, typer.Option("--bounces", min=0, max=1000,
+                                            help="Bounce budget K: orders 0..K "
+                                                 "[0-1000].")] = 10,
+       bin_width: Annotated[float, typer.Option("--bin-width",
+                                                help="Histogram bin width [s].")] = 0.2e-9,
+       t_max: Annotated[float | None, typer.Option(
+           "--t-max", help="End of the time grid [s] (default: long enough for every path of "
+                           "K bounces).")] = None,
+       seed: Annotated[int | None, typer.Option("--seed",
+                                                help="Seed (numpy SeedSequence).")] = None,
+       roulette: Annotated[bool, typer.Option(
+           "--roulette/--no-roulette", help="Russian roulette on the reflectance (else weights "
+                                            "decay and every path runs K bounces).")] = True,
+       default_reflectance: Annotated[float | None, typer.Option(
+           "--default-reflectance",
+           help="Lambertian reflectance [0-1] of objects without one.")] = None,
+       pulse: Annotated[Path | None, typer.Option(
+           "--pulse", metavar="CSV", help="t_s,power_w [s, W] of the transmitted pulse: writes "
+                                          "the received waveform of pair (0, 0).")] = None,
+       png: Annotated[bool, typer.Option("--png/--no-png", help="Write h.png.")] = True,
+       budget: opt.Budget = None,
+       out: Annotated[Path, typer.Option("--out", metavar="DIR",
+                                         help="Output folder (created).")] = Path("ir-out"),
+       as_json: opt.Json = False,
+       ) -> None:
     """Compute the impulse response h(t) per bounce order of SCENE's optical links."""
     import importlib.util
 
+    import numpy as np
+
     from raypath.simulator.io.optical_io import read_pulse, summary, write_ir
+    from raypath.simulator.optical.montecarlo import impulse_response
+    from raypath.simulator.optical.response import convolve_pulse
     from raypath.simulator.optical.setup import (OpticalError, make_grid, parse_receiver,
                                                  parse_source, prepare, scene_devices)
-    from raypath.simulator.optical.response import convolve_pulse
-    from raypath.simulator.optical.montecarlo import impulse_response
 
+    report = Report("ir", as_json)
     with user_errors():
         if method not in ("emitter", "receiver"):
             raise OpticalError(f"--method {method!r}: use emitter or receiver")
         pulse_data = read_pulse(pulse) if pulse is not None else None
+        folder = out_folder(out)
         loaded = load_scene_cli(scene)
         sources, receivers = scene_devices(loaded)
         if source:
@@ -88,39 +106,60 @@ def ir(scene: str = typer.Argument(..., help="Scene file, shipped scene name, or
         if receiver:
             receivers = [parse_receiver(_mapping(r, "--receiver"), k)
                          for k, r in enumerate(receiver)]
-        opt = prepare(loaded, sources, receivers, default_reflectance=default_reflectance)
+        for role, devices in (("source", sources), ("receiver", receivers)):
+            pts = np.array([d.position for d in devices if getattr(d, "surface", None) is None])
+            names = [d.name for d in devices if getattr(d, "surface", None) is None]
+            if len(pts):
+                report.warn_all(_outside_room(loaded, pts, names, role))
+        optical = prepare(loaded, sources, receivers, default_reflectance=default_reflectance)
         grid = make_grid(loaded, sources, receivers, bin_width, bounces, t_max,
-                         n_pairs=opt.n_pairs)
+                         n_pairs=optical.n_pairs)
         with progress_bar(f"{method}-side paths") as bar:
-            progress = None
-            if bar is not None:
-                def progress(fraction: float, rel_err: float) -> None:
-                    bar(f"rel. std. error {100 * rel_err:.2f}%", fraction)
-            res = impulse_response(opt, method, paths, bounces, grid, seed=seed,
-                                   russian_roulette=roulette, progress=progress)
+            def progress(fraction: float, rel_err: float) -> None:
+                bar(f"rel. std. error {100 * rel_err:.2f}%", fraction)
+
+            res = impulse_response(optical, method, paths, bounces, grid, seed=seed,
+                                   russian_roulette=roulette, progress=progress,
+                                   budget_s=budget)
         waveform = None
         if pulse_data is not None:
             samples, step = pulse_data
             waveform = convolve_pulse(res.h_total[0, 0], grid.bin_width_s, samples,
                                       None if step != step else step)
         make_png = png and importlib.util.find_spec("matplotlib") is not None
-        files = write_ir(res, out, png=make_png, waveform=waveform,
+        files = write_ir(res, folder, png=make_png, waveform=waveform,
                          extra={"scene": loaded.name, "seed": seed, "russian_roulette": roulette})
-    s = summary(res)
-    out_console.print(f"{method} side: {res.paths:,} paths, {res.segments:,} segments in "
-                      f"{res.seconds:.2f} s ({res.segments / max(res.seconds, 1e-9):.3g} "
-                      f"segments/s)")
+        report.files += [str(p) for p in files.values() if p.name != "summary.json"]
+    s = summary(res, {"scene": loaded.name, "seed": seed, "russian_roulette": roulette})
+    report.warn_all(res.warnings)
+    report.say(f"{method} side: {res.paths:,} paths, {res.segments:,} segments in "
+               f"{res.seconds:.2f} s ({res.segments / max(res.seconds, 1e-9):.3g} "
+               f"segments/s)")
     for p in s["pairs"]:
-        out_console.print(f"{p['source']} -> {p['receiver']}: DC gain {p['dc_gain']:.4g} "
-                          f"(+- {p['total_stderr_w']:.2g} W), mean delay "
-                          f"{p['mean_delay_s'] * 1e9:.3f} ns, RMS delay spread "
-                          f"{p['rms_delay_spread_s'] * 1e9:.3f} ns", highlight=False)
+        report.say(f"{p['source']} -> {p['receiver']}: DC gain {p['dc_gain']:.4g} "
+                   f"(+- {p['total_stderr_w']:.2g} W), mean delay "
+                   f"{p['mean_delay_s'] * 1e9:.3f} ns, RMS delay spread "
+                   f"{p['rms_delay_spread_s'] * 1e9:.3f} ns")
         orders = ", ".join(f"{k}: {v:.4g} +- {e:.2g}" for k, (v, e) in enumerate(
             zip(p["power_by_order_w"], p["stderr_by_order_w"])))
-        out_console.print(f"  power by order [W] {orders}", highlight=False)
-    for w in res.warnings:
-        out_console.print(f"[yellow]warning:[/] {w}", highlight=False)
+        report.say(f"  power by order \\[W] {orders}")
+        if p["dc_gain"] == 0:
+            report.warn(f"{p['source']} -> {p['receiver']}: zero DC gain (the receiver sees "
+                        f"no light: outside the room, facing away, or beyond its field of "
+                        f"view)")
     if png and "png" not in files:
-        out_console.print("[yellow]warning:[/] matplotlib is not installed (pip install matplotlib): "
-                          "no h.png", highlight=False)
-    out_console.print("wrote " + ", ".join(str(p) for p in files.values()))
+        report.warn("matplotlib is not installed (pip install matplotlib): no h.png")
+    report.say("wrote " + ", ".join(str(p) for p in files.values()))
+    report.data.update(s)
+    report.finish(folder)
+
+
+def _outside_room(scene, points, names, role: str) -> list[str]:
+    """Warnings for optical devices outside the scene's bounding box."""
+    lo, hi = scene.bounds
+    tol = 1e-6 * scene.scale
+    out = np.any((points < lo - tol) | (points > hi + tol), axis=1)
+    if not out.any():
+        return []
+    listed = ", ".join(names[i] for i in np.flatnonzero(out)[:5])
+    return [f"optical {role} {listed} outside the scene's bounds (it gets no light)"]

@@ -3,41 +3,33 @@
 Example::
 
     raypath paths sionna:simple_street_canyon --tx 0,0,10 --rx 30,5,1.5 --rx -40,-3,2 \\
-        --frequency 3.5e9 --max-reflections 3 --max-transmissions 1 --out paths.json
-    raypath paths sionna:simple_wedge --tx 10,10,1 --rx -10,-20,2 --max-reflections 1 \
-        --max-diffractions 2 --no-lit-region --diffraction-model sionna
+        --frequency 3.5GHz --max-reflections 3 --max-transmissions 1 --out paths-out
 
-Isotropic, vertically polarised antennas (Sionna RT's defaults); Sionna's
-single-slab surface model. The output format follows the suffix of ``--out``
-(``.json``, ``.npz``, ``.csv``, see :mod:`raypath.simulator.io.paths_io`). On a terminal a
-table of paths (type, delay, gain) is printed; otherwise, without ``--out``, the
-JSON goes to stdout.
+Isotropic, vertically polarised antennas unless ``--antenna`` says otherwise; Sionna's
+single-slab surface model by default. ``--out DIR`` writes ``paths.npz`` (every array),
+``paths.json`` (the path list; summarised per receiver past
+:data:`MAX_JSON_PATHS` paths), ``paths.csv`` and ``summary.json``. On a terminal a table
+of paths (type, delay [ns], gain [dB]) is printed; ``--json`` prints the summary.
 """
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
-from typing import Annotated
 
 import numpy as np
-import typer
 from rich.table import Table
 
-from raypath.cli.common import (devices, is_terminal, load_scene_cli, out_console, parse_vector,
-                                user_errors)
-from raypath.simulator.errors import RaypathError
+from raypath.cli import options as opt
+from raypath.cli.common import (Report, load_scene_cli, out_console, out_folder,
+                                parse_frequency, user_errors)
+from raypath.cli.devices import no_path_warnings, position_warnings, receivers, transmitters
 
 MAX_TABLE_ROWS = 200
+MAX_JSON_PATHS = 20_000
+"""paths.json lists every path up to this many; beyond, per-receiver summaries (npz: all)."""
 
 
-def parse_point(text: str, option: str) -> list[float]:
-    """``"1,2,3"`` -> ``[1.0, 2.0, 3.0]``; a clear error otherwise."""
-    return parse_vector(text, option)
-
-
-def _print_table(ps) -> None:
+def _print_table(ps, say) -> None:
     table = Table(title=f"{ps.num_paths} paths at {ps.frequency_hz:.6g} Hz", title_justify="left")
     for col in ("rx", "type", "faces/wedges", "delay \\[ns]", "gain \\[dB]", "phase \\[deg]"):
         table.add_column(col, justify="right", no_wrap=True)
@@ -48,76 +40,113 @@ def _print_table(ps) -> None:
         table.add_row(str(ps.rx[i]), letters, faces, f"{ps.delay_s[i] * 1e9:.3f}",
                       "-inf" if not np.isfinite(gain[i]) else f"{gain[i]:.2f}",
                       f"{math.degrees(np.angle(ps.a[i])):+.1f}")
-    out_console.print(table)
+    say(table)
     if ps.num_paths > MAX_TABLE_ROWS:
-        out_console.print(f"... {ps.num_paths - MAX_TABLE_ROWS} more (see --out)")
+        say(f"... {ps.num_paths - MAX_TABLE_ROWS} more (see --out)")
+
+
+def make_solver(max_reflections: int, max_transmissions: int, max_depth: int | None,
+                max_diffractions: int, lit_region: bool, diffraction_model: str, pruning: str,
+                surface_model: str):
+    """The PathSolver of the shared order and model options (checked, one line each)."""
+    from raypath.simulator.paths.solver import PathSolver
+
+    opt.check_models(diffraction_model, pruning, surface_model)
+    return PathSolver(max_reflections, max_transmissions, max_depth,
+                      pruning=pruning, surface_model=surface_model,
+                      max_num_diffractions=max_diffractions,
+                      diffraction_lit_region=lit_region, diffraction_model=diffraction_model)
+
+
+def per_receiver_summary(ps, labels: list[str]) -> list[dict]:
+    """Per receiver: its label, number of paths, total path gain [dB] (incoherent) and
+    the strongest path's gain [dB] and type."""
+    out = []
+    power = np.abs(ps.a) ** 2
+    for r, label in enumerate(labels):
+        idx = ps.of_rx(r)
+        total = float(power[idx].sum())
+        best = int(idx[np.argmax(power[idx])]) if len(idx) else None
+        out.append({"receiver": label, "paths": int(len(idx)),
+                    "path_gain_db": 10 * math.log10(total) if total > 0 else None,
+                    "strongest_db": (10 * math.log10(power[best]) if best is not None
+                                     and power[best] > 0 else None),
+                    "strongest": "".join(ps.interaction_letters(best)) or "LOS"
+                    if best is not None else None})
+    return out
+
+
+def write_paths_folder(ps, out, report: Report, labels: list[str]) -> None:
+    """paths.npz, paths.csv and paths.json (summarised for big runs) into ``out``."""
+    from raypath.simulator.io.files import json_bytes, write_atomic
+    from raypath.simulator.io.paths_io import paths_csv_text, pathset_to_json, write_paths_npz
+
+    files = {"npz": out / "paths.npz", "csv": out / "paths.csv", "json": out / "paths.json"}
+    write_paths_npz(ps, files["npz"])
+    write_atomic(files["csv"], paths_csv_text(ps).encode())
+    doc = pathset_to_json(ps)
+    if ps.num_paths > MAX_JSON_PATHS:
+        doc["paths"] = doc["paths"][:MAX_JSON_PATHS]
+        doc["truncated"] = {"paths_listed": MAX_JSON_PATHS, "paths": ps.num_paths,
+                            "all_in": "paths.npz"}
+        report.warn(f"paths.json lists the first {MAX_JSON_PATHS:,} of {ps.num_paths:,} paths "
+                    f"(paths.npz holds them all)")
+    doc["receivers_summary"] = per_receiver_summary(ps, labels)
+    write_atomic(files["json"], json_bytes(doc))
+    report.files += [str(p) for p in files.values()]
+    size = sum(p.stat().st_size for p in files.values())
+    report.say(f"wrote {', '.join(str(p) for p in files.values())} ({size / 1e6:.2f} MB)")
 
 
 def paths(
-    scene: Annotated[str, typer.Argument(help="Scene file, shipped scene name, or sionna:NAME.")],
-    tx: Annotated[str | None, typer.Option(
-        "--tx", help="Transmitter X,Y,Z [m] (default: the scene's first transmitter).")] = None,
-    rx: Annotated[list[str] | None, typer.Option(
-        "--rx", help="Receiver X,Y,Z [m]; repeat for several.")] = None,
-    rx_file: Annotated[Path | None, typer.Option(
-        "--rx-file", help="CSV of receiver points x,y,z [m], one per line.")] = None,
-    frequency: Annotated[float, typer.Option("--frequency", help="Frequency [Hz].")] = 3.5e9,
-    max_reflections: Annotated[int, typer.Option(
-        "--max-reflections", help="Most specular reflections per path.")] = 3,
-    max_transmissions: Annotated[int, typer.Option(
-        "--max-transmissions", help="Most transmissions through faces per path.")] = 0,
-    max_depth: Annotated[int | None, typer.Option(
-        "--max-depth", help="Most interactions in all (as Sionna's max_depth).")] = None,
-    max_diffractions: Annotated[int, typer.Option(
-        "--max-diffractions", help="Most edge diffractions per path (UTD), in any "
-                                   "position.")] = 0,
-    lit_region: Annotated[bool, typer.Option(
-        "--lit-region/--no-lit-region",
-        help="Diffracted paths outside the incident shadow too (Sionna's "
-             "diffraction_lit_region).")] = True,
-    diffraction_model: Annotated[str, typer.Option(
-        "--diffraction-model", help="luebbers (textbook lossy wedge), holm (Holm 2000 "
-                                    "heuristic), pec, or sionna (Sionna RT's combination)."
-    )] = "luebbers",
-    pruning: Annotated[str, typer.Option(
-        "--pruning", help="Candidate generator: none (brute force), beam, graph.")] = "beam",
-    surface_model: Annotated[str, typer.Option(
-        "--surface-model", help="sionna_slab (Sionna RT's single slab) or multilayer "
-                                "(exact layer stack).")] = "sionna_slab",
-    out: Annotated[Path | None, typer.Option(
-        "--out", help="Output file: .json, .npz or .csv.")] = None,
+    scene: opt.SceneArg,
+    tx: opt.Tx = None,
+    rx: opt.Rx = None,
+    rx_file: opt.RxFile = None,
+    rx_line: opt.RxLine = None,
+    rx_grid: opt.RxGrid = None,
+    frequency: opt.Frequency = "3.5e9",
+    max_reflections: opt.MaxReflections = opt.DEFAULTS["max_reflections"],
+    max_transmissions: opt.MaxTransmissions = opt.DEFAULTS["max_transmissions"],
+    max_diffractions: opt.MaxDiffractions = opt.DEFAULTS["max_diffractions"],
+    max_depth: opt.MaxDepth = opt.DEFAULTS["max_depth"],
+    lit_region: opt.LitRegion = opt.DEFAULTS["lit_region"],
+    diffraction_model: opt.DiffractionModel = opt.DEFAULTS["diffraction_model"],
+    pruning: opt.Pruning = opt.DEFAULTS["pruning"],
+    surface_model: opt.SurfaceModel = opt.DEFAULTS["surface_model"],
+    antenna: opt.Antenna = None,
+    budget: opt.Budget = None,
+    out: opt.Out = None,
+    as_json: opt.Json = False,
 ) -> None:
     """Deterministic paths from one transmitter to receivers: LOS, reflections, transmissions,
     UTD edge diffractions."""
-    from raypath.simulator.io.paths_io import pathset_to_json, read_points_csv, write_paths
-    from raypath.simulator.paths.solver import PathSolver
+    from raypath.cli.antennas import antenna_option
+    from raypath.simulator.scene.devices import Receivers, Transmitter
 
+    report = Report("paths", as_json)
     with user_errors():
-        if not (math.isfinite(frequency) and frequency > 0):
-            raise RaypathError(f"--frequency {frequency:g}: must be a positive frequency in Hz")
-        if out is not None and out.suffix.lower() not in (".json", ".npz", ".csv"):
-            raise RaypathError(f"--out {str(out)!r}: use a .json, .npz or .csv file")
-        solver = PathSolver(max_reflections, max_transmissions, max_depth, pruning=pruning,
-                            surface_model=surface_model, max_num_diffractions=max_diffractions,
-                            diffraction_lit_region=lit_region,
-                            diffraction_model=diffraction_model)
-        points = [parse_point(r, "--rx") for r in (rx or [])]
-        if rx_file is not None:
-            if not rx_file.is_file():
-                raise RaypathError(f"--rx-file {str(rx_file)!r}: no such file")
-            points.extend(read_points_csv(rx_file).tolist())
+        f = parse_frequency(frequency)
+        solver = make_solver(max_reflections, max_transmissions, max_depth, max_diffractions,
+                             lit_region, diffraction_model, pruning, surface_model)
+        solver.budget_s = budget
+        ant = antenna_option(antenna, None)
+        folder = out_folder(out) if out is not None else None
         loaded = load_scene_cli(scene)
-        tx_pos, points = devices(loaded, tx, points, "--rx X,Y,Z or --rx-file")
-        result = solver(loaded, tx_pos, np.asarray(points, dtype=np.float64), frequency)
-        if out is not None:
-            try:
-                write_paths(result, out)
-            except OSError as exc:
-                raise RaypathError(f"--out {str(out)!r}: cannot write ({exc.strerror or exc})") \
-                    from None
-    for w in result.metadata.get("warnings", []):
-        typer.echo(f"warning: {w}", err=True)
-    if is_terminal():
-        _print_table(result)
-    elif out is None:
-        typer.echo(json.dumps(pathset_to_json(result), indent=1))
+        tx_pos, tx_label = transmitters(loaded, tx)
+        points, labels = receivers(loaded, rx, rx_file, rx_line, rx_grid)
+        report.warn_all(position_warnings(loaded, tx_pos, tx_label, "transmitter"))
+        report.warn_all(position_warnings(loaded, points, labels, "receiver"))
+        result = solver(loaded, Transmitter(tuple(tx_pos[0]), antenna=ant),
+                        Receivers(points, antenna=ant), f)
+        report.warn_all(result.metadata.get("warnings", []))
+        report.warn_all(no_path_warnings(result.rx, labels, len(points)))
+        if folder is not None:
+            write_paths_folder(result, folder, report, labels)
+    if not as_json and out_console.is_terminal:
+        _print_table(result, report.say)
+    else:
+        report.say(f"{result.num_paths} paths to {len(points)} receivers at {f:.6g} Hz")
+    report.finish(folder, scene=loaded.name, frequency_hz=f, transmitter=tx_pos[0].tolist(),
+                  paths=result.num_paths, receivers=per_receiver_summary(result, labels),
+                  solver=result.metadata.get("solver"))

@@ -20,12 +20,16 @@ from typing import Annotated
 
 import typer
 
-from raypath.cli.cir import (DiffractionModel, LitRegion, MaxDepth, MaxDiffractions,
-                             MaxReflections, MaxTransmissions, Oversampling, PulseOption, Pruning,
-                             SurfaceModelOption, WindowOption, check_pulse, make_solver,
-                             parse_band)
-from raypath.cli.common import load_scene_cli, parse_vector, progress_bar, user_errors
+from raypath.cli import options as opt
+from raypath.cli.cir import (Oversampling, PulseOption, WindowOption, check_pulse, parse_band)
+from raypath.cli.common import (Report, load_scene_cli, out_folder, parse_vector, progress_bar,
+                                user_errors)
+from raypath.cli.paths import make_solver
 from raypath.simulator.errors import RaypathError
+
+ORDER_KEYS = ("max_reflections", "max_transmissions", "max_diffractions", "max_depth",
+              "surface_model", "pruning", "diffraction_model")
+"""Order and model options a scene's radar block may set (the options still win)."""
 
 
 def parse_track(text: str) -> tuple[list[float], list[float]]:
@@ -45,52 +49,70 @@ def parse_move(text: str) -> tuple[str, list[float]]:
 
 
 def radar(
-    scene: Annotated[str, typer.Argument(help="Scene file, shipped scene name, or sionna:NAME.")],
+    scene: opt.SceneArg,
     track: Annotated[str | None, typer.Option(
-        "--track", help="X0,Y0,Z0:X1,Y1,Z1 [m] (default: the scene's radar block).")] = None,
+        "--track", metavar="X0,Y0,Z0:X1,Y1,Z1",
+        help="Radar track [m] (default: the scene's radar block).")] = None,
     step: Annotated[float | None, typer.Option("--step", help="Step along the track [m].")] = None,
-    band: Annotated[str | None, typer.Option("--band", help="FMIN:FMAX [Hz].")] = None,
-    points: Annotated[int | None, typer.Option("--points", help="Frequencies K.")] = None,
+    band: Annotated[str | None, typer.Option("--band", metavar="FMIN:FMAX",
+                                             help="Band [Hz].")] = None,
+    points: Annotated[int | None, typer.Option("--points", min=2,
+                                               help="Frequencies K.")] = None,
     baseline: Annotated[float | None, typer.Option(
         "--baseline", help="Tx-rx separation along the track [m] (0: monostatic).")] = None,
-    antenna: Annotated[str | None, typer.Option(
-        "--antenna", help="Pattern name or pattern table CSV (default: the scene's, else "
-                          "tr38901).")] = None,
+    antenna: opt.Antenna = None,
     boresight: Annotated[str | None, typer.Option(
-        "--boresight", help="Antenna pointing direction X,Y,Z (default: the scene's, else "
-                            "0,1,0).")] = None,
+        "--boresight", metavar="X,Y,Z",
+        help="Antenna pointing direction (default: the scene's, else 0,1,0).")] = None,
     pulse: PulseOption = "gaussian",
     window: WindowOption = "hann",
     oversampling: Oversampling = 1,
     move: Annotated[str | None, typer.Option(
-        "--move", help="OBJECT:DX,DY,DZ: a second acquisition with that object moved [m], and "
-                       "the background-subtracted B-scan.")] = None,
+        "--move", metavar="OBJECT:DX,DY,DZ",
+        help="A second acquisition with that object moved [m], and the background-subtracted "
+             "B-scan.")] = None,
     max_delay: Annotated[float | None, typer.Option(
-        "--max-delay", help="Longest delay shown in the PNGs [s] (npz: all).")] = None,
-    max_reflections: MaxReflections = 3,
-    max_transmissions: MaxTransmissions = 2,
-    max_depth: MaxDepth = 5,
-    max_diffractions: MaxDiffractions = 0,
-    lit_region: LitRegion = True,
-    diffraction_model: DiffractionModel = "luebbers",
-    pruning: Pruning = "graph",
-    surface_model: SurfaceModelOption = "multilayer",
-    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("radar-out"),
+        "--max-delay", help="Longest two-way delay shown in the PNGs [s] (default: from the "
+                            "echoes; npz: all).")] = None,
+    max_reflections: opt.MaxReflections = None,
+    max_transmissions: opt.MaxTransmissions = None,
+    max_diffractions: opt.MaxDiffractions = None,
+    max_depth: opt.MaxDepth = None,
+    lit_region: opt.LitRegion = opt.DEFAULTS["lit_region"],
+    diffraction_model: opt.DiffractionModel = None,
+    pruning: opt.Pruning = None,
+    surface_model: opt.SurfaceModel = None,
+    budget: opt.Budget = None,
+    out: Annotated[Path, typer.Option("--out", metavar="DIR",
+                                      help="Output folder (created).")] = Path("radar-out"),
+    as_json: opt.Json = False,
 ) -> None:
     """B-scan of a (quasi-)monostatic UWB radar along a track: bscan.npz, bscan.png."""
     import numpy as np
 
-    from raypath.simulator.wideband import radar as rd
+    from raypath.cli.antennas import antenna_option
     from raypath.simulator.io.scenes import resolve_scene
-    from raypath.simulator.io.wideband_io import antenna_from_spec, radar_block, write_bscan
+    from raypath.simulator.io.wideband_io import radar_block, write_bscan
+    from raypath.simulator.wideband import radar as rd
 
+    report = Report("radar", as_json)
+    given = {"max_reflections": max_reflections, "max_transmissions": max_transmissions,
+             "max_diffractions": max_diffractions, "max_depth": max_depth,
+             "surface_model": surface_model, "pruning": pruning,
+             "diffraction_model": diffraction_model}
     with user_errors():
         check_pulse(pulse, window, oversampling)
         moved = parse_move(move) if move else None
-        solver = make_solver(max_reflections, max_transmissions, max_depth, max_diffractions,
-                             lit_region, diffraction_model, pruning, surface_model)
+        folder = out_folder(out)
         loaded = load_scene_cli(scene)
         block = radar_block(loaded)
+        orders = {k: (v if v is not None else block.get(k, opt.DEFAULTS[k]))
+                  for k, v in given.items()}
+        solver = make_solver(orders["max_reflections"], orders["max_transmissions"],
+                             orders["max_depth"], orders["max_diffractions"], lit_region,
+                             orders["diffraction_model"], orders["pruning"],
+                             orders["surface_model"])
+        solver.budget_s = budget
         if track is not None:
             start, end = parse_track(track)
         elif "track" in block:
@@ -103,8 +125,8 @@ def radar(
         freqs = parse_band(band_text, int(points if points is not None
                                           else block.get("points", 1024)))
         base_dir = resolve_scene(scene).parent if not scene.startswith("sionna:") else None
-        ant = antenna_from_spec(antenna if antenna is not None
-                                else block.get("antenna", "tr38901"), base_dir)
+        ant = antenna_option(antenna if antenna is not None
+                             else block.get("antenna", "tr38901"), base_dir)
         b = (parse_vector(boresight, "--boresight") if boresight is not None
              else [float(v) for v in block.get("boresight", [0.0, 1.0, 0.0])])
         positions = rd.track_positions(start, end, step_m)
@@ -121,19 +143,28 @@ def radar(
             with progress_bar(f"radar in {sc.name} ({stem})") as bar:
                 scans[stem] = rd.acquire(sc, config, positions, progress=bar)
         files = []
+        setting = (f"{freqs[0] / 1e9:.3g}-{freqs[-1] / 1e9:.3g} GHz, "
+                   f"{solver.max_num_reflections}R {solver.max_num_transmissions}T, "
+                   f"{ant.describe()}")
         try:
             for stem, scan in scans.items():
-                files += write_bscan(scan, out, stem, f"B-scan of {loaded.name} ({stem})",
-                                     max_delay).values()
+                files += write_bscan(scan, folder, stem, f"B-scan of {loaded.name} ({stem}): "
+                                                         f"{setting}", max_delay).values()
             if moved:
                 diff = rd.subtract(scans["moved"], scans["bscan"])
-                files += write_bscan(diff, out, "difference",
+                files += write_bscan(diff, folder, "difference",
                                      f"{loaded.name}: {moved[0]} moved by {moved[1]} m, "
                                      f"background subtracted", max_delay).values()
         except OSError as exc:
-            raise RaypathError(f"--out {str(out)!r}: cannot write ({exc.strerror or exc})") from None
-    for w in scans["bscan"].metadata["warnings"]:
-        typer.echo(f"warning: {w}", err=True)
-    typer.echo(f"{len(positions)} positions, {len(freqs)} frequencies, paths per position "
+            raise RaypathError(f"--out {str(out)!r}: cannot write ({exc.strerror or exc})") \
+                from None
+        report.files += [str(p) for p in files]
+    report.warn_all(scans["bscan"].metadata["warnings"])
+    if int(scans["bscan"].num_paths.max()) == 0:
+        report.warn("no path at any radar position (inside an object, or orders too low?)")
+    report.say(f"{len(positions)} positions, {len(freqs)} frequencies, paths per position "
                f"{int(scans['bscan'].num_paths.min())}-{int(scans['bscan'].num_paths.max())}; "
                f"wrote " + ", ".join(str(p) for p in files))
+    report.finish(folder, scene=loaded.name, positions=len(positions), frequencies=len(freqs),
+                  band_hz=[freqs[0], freqs[-1]], solver=solver.settings(),
+                  paths_per_position=scans["bscan"].num_paths.tolist())

@@ -22,30 +22,15 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from raypath.cli.common import err_console, out_console, parse_vector, progress_bar, user_errors
+from raypath.cli import options as opt
+from raypath.cli.common import (Report, out_folder, parse_count, parse_frequency, parse_vector,
+                                progress_bar, user_errors)
+from raypath.cli.devices import parse_rx_line
 from raypath.simulator.errors import RaypathError
 
 
 def parse_point(text: str, option: str) -> np.ndarray:
     return np.array(parse_vector(text, option))
-
-
-def parse_rx_line(text: str) -> np.ndarray:
-    """``"X0,Y0,Z0:X1,Y1,Z1:N"`` -> (N, 3) receivers evenly spaced from the first point to
-    the second (both included)."""
-    parts = text.split(":")
-    if len(parts) != 3:
-        raise RaypathError(f"--rx-line {text!r}: expected X0,Y0,Z0:X1,Y1,Z1:N")
-    p0 = parse_point(parts[0], "--rx-line")
-    p1 = parse_point(parts[1], "--rx-line")
-    try:
-        n = int(parts[2])
-    except ValueError:
-        raise RaypathError(f"--rx-line {text!r}: N must be an integer, got {parts[2]!r}") from None
-    if not 1 <= n <= 100_000:
-        raise RaypathError(f"--rx-line {text!r}: N must lie in [1, 100000], got {n}")
-    t = np.linspace(0.0, 1.0, n) if n > 1 else np.zeros(1)
-    return p0[None, :] + t[:, None] * (p1 - p0)[None, :]
 
 
 def parse_rx_axis(text: str, tun) -> np.ndarray:
@@ -56,14 +41,14 @@ def parse_rx_axis(text: str, tun) -> np.ndarray:
     if len(parts) not in (3, 4):
         raise RaypathError(f"--rx-axis {text!r}: expected S0:S1:N or S0:S1:N:Y,Z")
     try:
-        s0, s1, n = float(parts[0]), float(parts[1]), int(parts[2])
+        s0, s1 = float(parts[0]), float(parts[1])
         yz = [float(v) for v in parts[3].split(",")] if len(parts) == 4 else None
     except ValueError:
         raise RaypathError(f"--rx-axis {text!r}: expected numbers S0:S1:N[:Y,Z]") from None
-    if not (math.isfinite(s0) and math.isfinite(s1)) or not 1 <= n <= 100_000 or \
+    n = parse_count(parts[2], "--rx-axis", 1, 100_000)
+    if not (math.isfinite(s0) and math.isfinite(s1)) or \
             (yz is not None and (len(yz) != 2 or not all(math.isfinite(v) for v in yz))):
-        raise RaypathError(f"--rx-axis {text!r}: need finite S0, S1 [m], 1 <= N <= 100000 "
-                           f"and Y,Z [m]")
+        raise RaypathError(f"--rx-axis {text!r}: need finite S0, S1 [m] and Y,Z [m]")
     s = np.linspace(s0, s1, n) if n > 1 else np.array([s0])
     if np.any(s < 0) or np.any(s > tun.length):
         raise RaypathError(f"--rx-axis {text!r}: arc lengths must lie in [0, {tun.length:g}] m")
@@ -77,32 +62,40 @@ def parse_rx_axis(text: str, tun) -> np.ndarray:
 
 def tunnel(
     tunnel_file: Annotated[str, typer.Argument(
-        metavar="TUNNEL.yaml", help="Tunnel description file, or a shipped tunnel name "
-                                    "(tunnel_straight_rect, tunnel_straight_circ, tunnel_curved).")],
-    frequency: Annotated[float, typer.Option("--frequency", help="Frequency \\[Hz].")],
-    tx: Annotated[str, typer.Option("--tx", help="Transmitter X,Y,Z \\[m].")],
-    out: Annotated[Path, typer.Option("--out", help="Output folder.")],
-    rx_line: Annotated[str | None, typer.Option(
-        "--rx-line", help="Receivers X0,Y0,Z0:X1,Y1,Z1:N, N points from the first to the "
-                          "second, both included \\[m].")] = None,
+        metavar="TUNNEL", help="Tunnel description file, or a shipped tunnel name "
+                               "(tunnel_straight_rect, tunnel_straight_circ, tunnel_curved, "
+                               "tunnel_curved_circ).")],
+    tx: opt.Tx = None,
+    rx: opt.Rx = None,
+    rx_line: opt.RxLine = None,
     rx_axis: Annotated[str | None, typer.Option(
-        "--rx-axis", help="Receivers along the (curved) axis instead: S0:S1:N[:Y,Z], arc "
-                          "lengths S0..S1 \\[m], lateral offset Y and height Z \\[m].")] = None,
+        "--rx-axis", metavar="S0:S1:N[:Y,Z]",
+        help="N receivers along the (curved) axis, arc lengths S0..S1 [m], at lateral offset "
+             "Y and height Z [m].")] = None,
+    frequency: opt.Frequency = "9e8",
     max_reflections: Annotated[int, typer.Option(
-        "--max-reflections", help="Maximum reflections per path.")] = 30,
+        "--max-reflections", min=0, max=200,
+        help="Most reflections per path [0-200] (a tunnel needs tens: default 30).")] = 30,
     rays: Annotated[int, typer.Option(
-        "--rays", help="Launched rays (Hammersley set). A path of length L needs about "
-                       "Omega L^2 / (cross-section area) rays to be found.")] = 100_000,
-    polarization: Annotated[str, typer.Option(
-        "--polarization", help="V or H (isotropic antennas at both ends).")] = "V",
+        "--rays", min=1, max=50_000_000,
+        help="Launched rays (Hammersley set) [1-5e7]. A path of length L needs about "
+             "Omega L^2 / (cross-section area) rays to be found.")] = 100_000,
+    antenna: Annotated[str, typer.Option(
+        "--antenna", metavar="iso:V|iso:H",
+        help="Isotropic antennas at both ends, V or H polarised.")] = "iso:V",
     cone: Annotated[float | None, typer.Option(
-        "--cone", help="Launch cone half-angle about the axis, both ways \\[deg]; "
+        "--cone", help="Launch cone half-angle about the axis, both ways [deg] (0-180]; "
                        "default: the whole sphere.")] = None,
     min_power_db: Annotated[float | None, typer.Option(
-        "--min-power-db", help="Stop rays whose reflection loss exceeds this \\[dB] "
-                               "(e.g. -60); default: no threshold.")] = None,
+        "--min-power-db", help="Stop rays whose reflection loss exceeds this [dB] (e.g. -60); "
+                               "default: no threshold.")] = None,
     cir_rx: Annotated[int | None, typer.Option(
-        "--cir-rx", help="Receiver index for cir.csv (default: the last).")] = None,
+        "--cir-rx", help="Receiver index for cir.csv and the CIR panel (default: the "
+                         "last).")] = None,
+    budget: opt.Budget = None,
+    out: Annotated[Path, typer.Option("--out", metavar="DIR",
+                                      help="Output folder (created).")] = Path("tunnel-out"),
+    as_json: opt.Json = False,
 ) -> None:
     """Paths, received power along the axis and the CIR of a tunnel (ray launching with
     exact-path refinement)."""
@@ -110,56 +103,77 @@ def tunnel(
     from raypath.simulator.io.tunnel_io import write_tunnel_results
     from raypath.simulator.tunnel.solver import TunnelSolver
 
+    report = Report("tunnel", as_json)
     with user_errors():
-        if not (math.isfinite(frequency) and frequency > 0):
-            raise RaypathError(f"--frequency {frequency:g}: must be a positive, finite "
-                               f"frequency in Hz")
-        pol = polarization.upper()
-        if pol not in ("V", "H"):
-            raise RaypathError(f"--polarization {polarization!r}: use V or H")
+        f = parse_frequency(frequency)
+        pattern, _, pol = antenna.partition(":")
+        pol = (pol or "V").upper()
+        if pattern != "iso" or pol not in ("V", "H"):
+            raise RaypathError(f"--antenna {antenna!r}: tunnels use isotropic antennas, "
+                               f"iso:V or iso:H")
         if cone is not None and not (0 < cone <= 180):
             raise RaypathError(f"--cone {cone:g}: must lie in (0, 180] degrees")
-        if not 0 <= max_reflections <= 200:
-            raise RaypathError(f"--max-reflections {max_reflections}: must lie in [0, 200]")
-        if not 1 <= rays <= 50_000_000:
-            raise RaypathError(f"--rays {rays}: must lie in [1, 5e7]")
-        tx_p = parse_point(tx, "--tx")
-        if (rx_line is None) == (rx_axis is None):
-            raise RaypathError("give exactly one of --rx-line X0,Y0,Z0:X1,Y1,Z1:N and "
-                               "--rx-axis S0:S1:N[:Y,Z]")
+        folder = out_folder(out)
         tun, info = load_tunnel(tunnel_file)
-        rxs = parse_rx_line(rx_line) if rx_line is not None else parse_rx_axis(rx_axis, tun)
+        tx_p = _tunnel_transmitter(tx, info)
+        rxs = _tunnel_receivers(rx, rx_line, rx_axis, tun)
         k_rx = rxs.shape[0] - 1 if cir_rx is None else cir_rx
         if not 0 <= k_rx < rxs.shape[0]:
             raise RaypathError(f"--cir-rx {cir_rx}: must lie in [0, {rxs.shape[0] - 1}]")
-        for w in info["warnings"]:
-            err_console.print(f"[yellow]warning:[/] {w}", highlight=False, soft_wrap=True)
-        seen: set[str] = set()
+        report.warn_all(info["warnings"])
         for mat in tun.materials.values():
-            for w in mat.validity_warnings(frequency):
-                if w not in seen:
-                    seen.add(w)
-                    err_console.print(f"[yellow]warning:[/] {w}", highlight=False,
-                                      soft_wrap=True)
+            report.warn_all(mat.validity_warnings(f))
         solver = TunnelSolver(max_reflections=max_reflections, rays=rays,
-                              cone_half_angle_deg=cone, min_power_db=min_power_db)
+                              cone_half_angle_deg=cone, min_power_db=min_power_db,
+                              budget_s=budget)
         with progress_bar(f"tunnel {info['name']}") as progress:
-            result = solver(tun, tx_p, rxs, frequency_hz=frequency,
-                            progress=progress)
+            result = solver(tun, tx_p, rxs, frequency_hz=f, progress=progress)
         try:
-            files = write_tunnel_results(out, result, frequency, pol, k_rx,
+            files = write_tunnel_results(folder, result, f, pol, k_rx,
                                          metadata={"tunnel_file": info["file"],
                                                    "name": info["name"]})
         except OSError as exc:
             raise RaypathError(f"--out {str(out)!r}: cannot write the results "
                                f"({exc.strerror or exc})") from None
+        report.files += [str(p) for p in files.values()]
     st = result.stats
-    out_console.print(f"{result.num_paths} paths to {rxs.shape[0]} receivers "
-                      f"({st.get('candidates', 0)} candidates from {rays} rays, "
-                      f"{st.get('merged_duplicates', 0)} duplicates merged, "
-                      f"{st.get('not_converged', 0)} not converged) in "
-                      f"{st.get('t_total_s', 0.0):.1f} s", highlight=False)
-    for w in st.get("warnings", []):
-        err_console.print(f"[yellow]warning:[/] {w}", highlight=False, soft_wrap=True)
+    report.say(f"{result.num_paths} paths to {rxs.shape[0]} receivers "
+               f"({st.get('candidates', 0)} candidates from {rays} rays, "
+               f"{st.get('merged_duplicates', 0)} duplicates merged, "
+               f"{st.get('not_converged', 0)} not converged) in "
+               f"{st.get('t_total_s', 0.0):.1f} s")
+    report.warn_all(st.get("warnings", []))
+    counts = np.bincount(result.rx, minlength=rxs.shape[0])
+    if np.any(counts == 0):
+        report.warn(f"{int(np.sum(counts == 0))} of {rxs.shape[0]} receivers got no path "
+                    f"(raise --rays or --max-reflections)")
     for key in ("paths", "axis", "cir", "plot"):
-        out_console.print(f"wrote {files[key]}", highlight=False)
+        report.say(f"wrote {files[key]}")
+    report.finish(folder, tunnel=info["name"], frequency_hz=f, polarization=pol,
+                  paths=result.num_paths, paths_per_receiver=counts.tolist(),
+                  stats={k: v for k, v in st.items() if k != "warnings"})
+
+
+def _tunnel_transmitter(tx: str | None, info: dict) -> np.ndarray:
+    """``--tx`` [m], else the tunnel file's first transmitter."""
+    if tx is not None:
+        devices = {d["name"]: d["position"] for d in info.get("transmitters", [])}
+        if tx in devices:
+            return np.asarray(devices[tx], dtype=np.float64)
+        return parse_point(tx, "--tx")
+    if info.get("transmitters"):
+        return np.asarray(info["transmitters"][0]["position"], dtype=np.float64)
+    raise RaypathError("give --tx X,Y,Z (the tunnel file has no transmitter)")
+
+
+def _tunnel_receivers(rx, rx_line, rx_axis, tun) -> np.ndarray:
+    """Receivers [m] of ``--rx``, ``--rx-line`` and ``--rx-axis`` (at least one)."""
+    parts = [np.array([parse_vector(r, "--rx") for r in rx])] if rx else []
+    if rx_line is not None:
+        parts.append(parse_rx_line(rx_line))
+    if rx_axis is not None:
+        parts.append(parse_rx_axis(rx_axis, tun))
+    if not parts:
+        raise RaypathError("give --rx X,Y,Z, --rx-line X0,Y0,Z0:X1,Y1,Z1:N or "
+                           "--rx-axis S0:S1:N[:Y,Z]")
+    return np.concatenate(parts).reshape(-1, 3)

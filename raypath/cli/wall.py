@@ -3,7 +3,7 @@
 Example::
 
     raypath wall --layer itu_plasterboard:0.013 --layer itu_brick:0.1 \\
-        --layer itu_plasterboard:0.013 --frequency 3.5e9 --angle 0 --angle 45
+        --layer itu_plasterboard:0.013 --frequency 3.5GHz --angle 0 --angle 45 --out wall-out
 
 Layers are listed from the front face (the side the wave comes from) to the back
 face, as ``MATERIAL:THICKNESS_M``; vacuum is on both sides. The coefficients are
@@ -14,30 +14,25 @@ the wall, so a wall of vacuum gives ``T = 1``).
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Annotated
 
 import numpy as np
 import typer
-from rich.console import Console
 from rich.table import Table
 
+from raypath.cli import options as opt
+from raypath.cli.common import Report, fail, out_console, out_folder, parse_frequency
 from raypath.physics.materials import (LayerStack, MaterialParameterError, UnknownMaterialError,
                                        get_material)
+from raypath.simulator.errors import RaypathError
 
 _COEFFICIENTS = ("R_TE", "R_TM", "T_TE", "T_TM")
-_DEFAULT_PLOT = Path("wall.png")
 
 
 class WallInputError(ValueError):
     """Bad command-line input for ``raypath wall``."""
-
-
-def _fail(message: str) -> typer.Exit:
-    Console(stderr=True).print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
-    return typer.Exit(code=2)
 
 
 def parse_layer(spec: str) -> tuple:
@@ -110,20 +105,19 @@ def _print_table(stack: LayerStack, records: list[dict]) -> None:
                           "-inf" if db is None else f"{db:.3f}",
                           f"{math.degrees(math.atan2(im, re)):+.2f}",
                           end_section=n == len(_COEFFICIENTS) - 1)
-    Console().print(table)
+    out_console.print(table)
 
 
 def _write_plot(path: Path, stack: LayerStack, records: list[dict],
                 frequencies_hz: list[float], angles_deg: list[float]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from raypath.simulator.io import figures
+    from raypath.simulator.io.files import write_atomic
 
     by_freq = len(frequencies_hz) > 1
     x_values = frequencies_hz if by_freq else angles_deg
     series = angles_deg if by_freq else frequencies_hz
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True)
+    fig = figures.new_figure(11, 4.2)
+    axes = fig.subplots(1, 2, sharex=True)
     for s in series:
         rows = sorted((r for r in records
                        if (r["angle_deg"] if by_freq else r["frequency_hz"]) == s),
@@ -143,58 +137,57 @@ def _write_plot(path: Path, stack: LayerStack, records: list[dict],
         if by_freq and min(x_values) > 0 and max(x_values) / min(x_values) > 50:
             ax.set_xscale("log")
     axes[1].legend(fontsize=7, ncol=2)
-    fig.suptitle(" / ".join(f"{m.name} {t:g} m" for m, t in stack.layers), fontsize=9)
+    fig.suptitle("reflection and transmission of " + " / ".join(
+        f"{m.name} {t:g} m" for m, t in stack.layers) + " (vacuum on both sides)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    write_atomic(path, figures.png_bytes(fig))
 
 
 def wall(
     layer: Annotated[list[str] | None, typer.Option(
-        "--layer", help="A layer MATERIAL:THICKNESS_M (e.g. itu_brick:0.1), front to back; "
-                        "repeat for each layer.")] = None,
-    frequency: Annotated[list[float] | None, typer.Option(
-        "--frequency", help="Frequency [Hz], > 0; repeat for several.")] = None,
+        "--layer", metavar="MATERIAL:THICKNESS_M",
+        help="A layer, e.g. itu_brick:0.1 [m], front to back; repeat for each layer.")] = None,
+    frequency: Annotated[list[str] | None, typer.Option(
+        "--frequency", metavar="HZ",
+        help="Frequency [Hz] (SI suffixes accepted: 3.5GHz); repeat for several.")] = None,
     angle: Annotated[list[float] | None, typer.Option(
-        "--angle", help="Angle of incidence from the normal [deg], in [0, 90]; "
-                        "repeat for several. Default 0.")] = None,
-    as_json: Annotated[bool, typer.Option(
-        "--json", help="Print a JSON list, one object per (frequency, angle).")] = False,
-    plot: Annotated[Path | None, typer.Option(
-        "--plot", help="PNG file for the plot (written when there are several "
-                       f"frequencies, default ./{_DEFAULT_PLOT}, or whenever given).")] = None,
+        "--angle", help="Angle of incidence from the normal [deg], in [0, 90]; repeat for "
+                        "several. Default 0.")] = None,
+    out: opt.Out = None,
+    as_json: opt.Json = False,
 ) -> None:
     """TE/TM reflection and transmission coefficients of a layered wall in vacuum.
 
     Prints R_TE, R_TM, T_TE, T_TM (complex, magnitude in dB, phase) for every
     frequency and angle; Sionna RT's polarisation bases (a metal gives
     R_TE = -1, R_TM = +1); T is referred to a straight free-space path through
-    the wall (a vacuum wall gives T = 1).
+    the wall (a vacuum wall gives T = 1). With --out, writes wall.png and summary.json.
     """
+    report = Report("wall", as_json)
     try:
         if not layer:
             raise WallInputError("give at least one --layer MATERIAL:THICKNESS_M")
         if not frequency:
             raise WallInputError("give at least one --frequency in Hz")
+        freqs = [parse_frequency(f) for f in frequency]
         angles = list(angle) if angle else [0.0]
-        _validate(list(frequency), angles)
+        _validate(freqs, angles)
         stack = LayerStack(name="wall",
                            layers=tuple(parse_layer(s) for s in layer))
-        records = wall_records(stack, list(frequency), angles)
-    except (WallInputError, UnknownMaterialError, MaterialParameterError) as exc:
-        raise _fail(str(exc)) from None
-    warn = Console(stderr=True)
-    for w in stack.validity_warnings(np.asarray(frequency, dtype=np.float64)):
-        warn.print(f"[yellow]warning:[/] {w}", highlight=False, soft_wrap=True)
-    if as_json:
-        typer.echo(json.dumps(records, indent=2))
-    else:
+        records = wall_records(stack, freqs, angles)
+        folder = out_folder(out) if out is not None else None
+    except (WallInputError, UnknownMaterialError, MaterialParameterError, RaypathError) as exc:
+        raise fail(str(exc)) from None
+    report.warn_all(stack.validity_warnings(np.asarray(freqs, dtype=np.float64)))
+    if not as_json:
         _print_table(stack, records)
-    if plot is not None or len(frequency) > 1:
-        path = plot if plot is not None else _DEFAULT_PLOT
+    if folder is not None:
+        path = folder / "wall.png"
         try:
-            _write_plot(path, stack, records, list(frequency), angles)
+            _write_plot(path, stack, records, freqs, angles)
         except OSError as exc:
-            raise _fail(f"--plot {str(path)!r}: cannot write the plot ({exc.strerror or exc})") \
+            raise fail(f"--out {str(out)!r}: cannot write the plot ({exc.strerror or exc})") \
                 from None
-        warn.print(f"plot written to {path}", highlight=False, soft_wrap=True)
+        report.files.append(str(path))
+        report.say(f"wrote {path}")
+    report.finish(folder, layers=[[m.name, t] for m, t in stack.layers], coefficients=records)

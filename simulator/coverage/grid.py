@@ -78,18 +78,3 @@ def point_grid(points: npt.ArrayLike) -> Grid:
     if not np.all(np.isfinite(p)):
         raise RaypathError("grid points must be finite")
     return Grid(points=p, shape=(len(p),))
-
-
-def inside_closed_bodies(scene, points: FloatArray) -> npt.NDArray[np.bool_]:
-    """Whether each point lies inside a closed (outward-oriented) body of the scene.
-
-    A vertical ray upward from the point: if its first hit is a triangle of a closed
-    patch seen from behind (normal along the ray), the point is inside that body.
-    """
-    hits = scene.raycaster.intersect(points, np.broadcast_to([0.0, 0.0, 1.0], points.shape))
-    inside = np.zeros(len(points), dtype=bool)
-    h = np.flatnonzero(hits.hit)
-    tri = hits.triangle[h]
-    normals = scene.faces.normal[scene.faces.triangle_face[tri]]
-    inside[h] = scene.triangle_closed[tri] & (normals[:, 2] > 0)
-    return inside

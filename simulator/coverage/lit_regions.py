@@ -1115,6 +1115,10 @@ def rasterise(polygons: np.ndarray, x0: float, y0: float, cell: float, shape: tu
     parts_out = []
     if len(nonempty):
         parts, part_of = shapely.get_parts(polys[nonempty], return_index=True)
+        # only polygons cover area: intersections can leave lines and points behind
+        # (a GeometryCollection), and an empty part has no ring
+        area_parts = (shapely.get_type_id(parts) == 3) & ~shapely.is_empty(parts)
+        parts, part_of = parts[area_parts], part_of[area_parts]
         rings, ring_of = shapely.get_rings(parts, return_index=True)
         xy, coord_of = shapely.get_coordinates(rings, return_index=True)
         n_r = len(rings)

@@ -52,15 +52,18 @@ from typing import Any, Callable, Literal
 import numpy as np
 import numpy.typing as npt
 
+from raypath.simulator import budget
 from raypath.simulator.coverage import area as coverage_area
-from raypath.simulator.coverage.grid import Grid, inside_closed_bodies, point_grid
+from raypath.simulator.coverage.grid import Grid, point_grid
 from raypath.simulator.coverage.result import CoverageMap
 from raypath.simulator.coverage.tasks import PAIR_CHUNK, pairs_task, points_task
-from raypath.simulator.coverage.tree import PathTree, path_tree, resolve_pruning
+from raypath.simulator.coverage.tree import PathTree, path_tree
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.interactions import INTERACTION_LETTERS
+from raypath.simulator.paths.pruning import resolve_pruning
 from raypath.simulator.paths.pruning import get_generator
 from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.scene.checks import inside_closed_bodies
 from raypath.simulator.tasks import SHARED, chunks, merge_stats, run_tasks
 
 FloatArray = npt.NDArray[np.float64]
@@ -132,6 +135,9 @@ class CoverageSolver:
         Noise power added to the interference in the SINR [dBm].
     mask_buildings : bool
         Mask cells inside closed bodies.
+    budget_s : float, optional
+        Refuse a map estimated to take longer [s] (:meth:`estimate`; default
+        ``RAYPATH_BUDGET_S`` or one hour), checked once each transmitter's tree is built.
     """
 
     def __init__(self, max_num_reflections: int = 3, max_num_transmissions: int = 0,
@@ -142,7 +148,7 @@ class CoverageSolver:
                  cell_average: CellAverage = "points", workers: int = 1,
                  max_num_diffractions: int = 0, diffraction_lit_region: bool = True,
                  diffraction_model: str = "luebbers", refine_db: float = 3.0,
-                 los: bool = True) -> None:
+                 los: bool = True, budget_s: float | None = None) -> None:
         if int(sub_samples) != sub_samples or not 1 <= sub_samples <= 16:
             raise RaypathError(f"sub_samples must be an integer in [1, 16], got {sub_samples!r}")
         if int(tile_size) != tile_size or tile_size < 1:
@@ -155,8 +161,7 @@ class CoverageSolver:
                                "cell_average='points' for a coherent map")
         if int(workers) != workers or workers < 1:
             raise RaypathError(f"workers must be a positive integer, got {workers!r}")
-        if pruning not in ("auto", "visible"):
-            get_generator(pruning)  # validates the name
+        get_generator(pruning)  # validates the name
         self.paths = PathSolver(max_num_reflections=max_num_reflections,
                                 max_num_transmissions=max_num_transmissions,
                                 max_depth=max_depth, los=los, pruning="beam",
@@ -167,6 +172,7 @@ class CoverageSolver:
         if not refine_db > 0:
             raise RaypathError(f"refine_db must be a positive spread [dB], got {refine_db!r}")
         self.refine_db = float(refine_db)
+        self.budget_s = budget_s
         self.pruning = pruning
         self.sub_samples = int(sub_samples)
         self.cell_average = cell_average
@@ -183,6 +189,18 @@ class CoverageSolver:
                 "refine_db": self.refine_db,
                 "coherent": self.coherent, "tile_size": self.tile_size,
                 "tx_power_dbm": self.tx_power_dbm, "noise_dbm": self.noise_dbm}
+
+    def estimate(self, candidates: int, grid: Grid, n_tx: int = 1) -> budget.Estimate:
+        """The estimated time of a map of ``n_tx`` transmitters with ``candidates``
+        candidate sequences each (:mod:`raypath.simulator.budget`)."""
+        if self.cell_average == "area":
+            one = budget.area_cells(candidates, grid.num_cells)
+        elif self.cell_average == "adaptive":
+            ny, nx = grid.shape if len(grid.shape) == 2 else (grid.num_cells, 1)
+            one = budget.pairs(candidates, (ny + 1) * (nx + 1))
+        else:
+            one = budget.pairs(candidates, grid.num_cells, self.sub_samples ** 2)
+        return budget.Estimate(one.seconds * n_tx, f"{n_tx} transmitter(s): {one.work}")
 
     def __call__(self, scene, transmitters: npt.ArrayLike, grid: Grid | npt.ArrayLike,
                  frequency_hz: float, progress: Callable[[float], None] | None = None
@@ -232,6 +250,7 @@ class CoverageSolver:
             t1 = time.perf_counter()
             tree = path_tree(scene, tx, self.paths, pruning)
             candidates.append(tree.num_candidates)
+            budget.check(self.estimate(sum(tree.num_candidates), grid, n_tx), self.budget_s)
             t2 = time.perf_counter()
             timings["tree_s"] += t2 - t1
             SHARED.update(scene=scene, tree=tree, tx=tx, los=self.paths.los, frequency_hz=f,

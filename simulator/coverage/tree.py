@@ -15,14 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from raypath.simulator.io.files import json_compatible
-from raypath.simulator.io.visibility_cache import cache_dir, graph_key
 from raypath.simulator.paths import diffraction
-from raypath.simulator.paths.candidates import BeamPruned, FaceGeometry, candidate_images
+from raypath.simulator.paths.candidates import FaceGeometry, candidate_images
 from raypath.simulator.paths.pruning import get_generator
 from raypath.simulator.paths.solver import PathSolver
-from raypath.visibility.exact import VisibilityScene
-from raypath.visibility.graph import GraphOptions, visible_from_point
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -63,58 +59,6 @@ class PathTree:
         return [len(g[0]) for g in self.groups]
 
 
-def graph_is_cached(scene) -> bool:
-    """Whether the scene's visibility graph (default options) is in the on-disk cache."""
-    key = graph_key(scene.content_hash, json_compatible(GraphOptions().key()))
-    return (cache_dir() / f"{key}.npz").is_file()
-
-
-VISIBLE_ROOT_FACES = 500
-"""With ``pruning="auto"`` and no cached graph, scenes with more faces than this use
-``"visible"`` pruning (the transmitter's exact visibility at the root), others beam pruning."""
-
-
-def resolve_pruning(scene, pruning: str) -> str:
-    """``"auto"``: graph pruning when the scene's graph is cached, else ``"visible"`` for
-    large scenes (more than :data:`VISIBLE_ROOT_FACES` faces) and beam pruning otherwise."""
-    if pruning != "auto":
-        return pruning
-    if graph_is_cached(scene):
-        return "graph"
-    return "visible" if len(scene.faces) > VISIBLE_ROOT_FACES else "beam"
-
-
-class RootVisibleBeam(BeamPruned):
-    """Beam pruning, with the first faces restricted to those the transmitter sees.
-
-    The first level of :class:`raypath.simulator.paths.graph_pruning.GraphPruned` without the
-    graph: exact from-point visibility (:func:`raypath.visibility.graph.visible_from_point`,
-    lossless: uncertain faces are kept), so the path set is that of brute force. For
-    scenes whose visibility graph is too large to build (thousands of faces), where
-    beam pruning alone would expand every face at the root.
-    """
-
-    name = "visible"
-
-    def __init__(self, scene) -> None:
-        self._vis = VisibilityScene(scene)
-        self._first: IntArray | None = None
-
-    def generate(self, geometry: FaceGeometry, source: FloatArray, *args, **kwargs):
-        seen = visible_from_point(self._vis, np.asarray(source, dtype=np.float64),
-                                  wedges=kwargs.get("max_num_diffractions", 0) > 0)
-        self._first = seen.nodes            # faces and wedges (node ids, wedges after faces)
-        return super().generate(geometry, source, *args, **kwargs)
-
-    def keep(self, geometry: FaceGeometry, last_face: IntArray, images: FloatArray,
-             parent: IntArray, child: IntArray) -> npt.NDArray[np.bool_]:
-        keep = super().keep(geometry, last_face, images, parent, child)
-        root = last_face[parent] < 0
-        if root.any():
-            keep[root] &= np.isin(child[root], self._first)
-        return keep
-
-
 def path_tree(scene, transmitter: npt.ArrayLike, solver: PathSolver, pruning: str) -> PathTree:
     """The candidate tree of ``transmitter`` (3,) [m] (from the in-memory cache when present)."""
     tx = np.asarray(transmitter, dtype=np.float64).reshape(3)
@@ -128,11 +72,8 @@ def path_tree(scene, transmitter: npt.ArrayLike, solver: PathSolver, pruning: st
     geometry = FaceGeometry.from_scene(scene)
     groups = []
     if solver.max_depth > 0 and len(geometry):
-        if pruning == "visible":
-            gen = RootVisibleBeam(scene)
-        else:
-            gen = get_generator(pruning)
-            gen = gen.for_scene(scene) if hasattr(gen, "for_scene") else gen
+        gen = get_generator(pruning)
+        gen = gen.for_scene(scene) if hasattr(gen, "for_scene") else gen
         extra = ({"max_num_diffractions": solver.max_num_diffractions}
                  if solver.max_num_diffractions else {})
         for g in gen.generate(geometry, tx, solver.max_num_reflections,

@@ -66,54 +66,114 @@ def footprint_polygons(scene, z_above: float) -> list[np.ndarray]:
     return [c[:, :2] for c in corners[up]]
 
 
-def coverage_png_bytes(cmap: CoverageMap, scene=None, title: str | None = None) -> bytes:
-    """PNG of the best-server path gain with a dB colour bar, footprint and transmitters."""
-    import matplotlib
+LAYERS = ("best", "best_server", "sinr")
+"""Map layers drawn besides the per-transmitter ones (an int index)."""
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.collections import PolyCollection
 
-    best = np.max(cmap.path_gain_db, axis=0)
-    fig, ax = plt.subplots(figsize=(7, 6), dpi=110)
-    finite = best[np.isfinite(best)]
-    vmax = float(finite.max()) if finite.size else 0.0
-    vmin = max(float(finite.min()), vmax - 80.0) if finite.size else -100.0
-    shown = np.ma.masked_invalid(np.where(cmap.mask, np.nan, best))
+def coverage_figure(cmap: CoverageMap, scene=None, layer: str | int = "best",
+                    transmitter_names: list[str] | None = None, title: str | None = None):
+    """The figure of one map layer: ``"best"`` (best-server path gain [dB]), a
+    transmitter index (its path gain [dB]), ``"best_server"`` (which transmitter is
+    strongest) or ``"sinr"`` [dB]. Cells without a path, masked cells and the background
+    get distinct colours (named in the legend); buildings are outlines."""
+    from matplotlib.colors import ListedColormap
+
+    from raypath.simulator.io import figures
+
+    n_tx = len(cmap.transmitters)
+    names = transmitter_names or [f"tx {k}" for k in range(n_tx)]
+    reached = np.any(np.isfinite(cmap.path_gain_db), axis=0)
+    if layer == "best":
+        values, label, what = np.max(cmap.path_gain_db, axis=0), "path gain [dB]", \
+            "best-server path gain" if n_tx > 1 else "path gain"
+    elif layer == "sinr":
+        values, label, what = cmap.sinr_db, "SINR [dB]", "SINR of the best server"
+    elif layer == "best_server":
+        values, label, what = cmap.best_server.astype(float), "transmitter", "best server"
+    else:
+        k = int(layer)
+        values, label, what = cmap.path_gain_db[k], "path gain [dB]", f"path gain of {names[k]}"
+        reached = np.isfinite(values)
+    mask = cmap.mask
+    no_path = ~reached & ~mask
+    shown = np.where(reached & ~mask & np.isfinite(values), values, np.nan)
+    fig = figures.new_figure()
+    ax = fig.subplots()
+    finite = shown[np.isfinite(shown)]
+    if layer == "best_server":
+        cm, vmin, vmax = ListedColormap([f"C{k % 10}" for k in range(n_tx)]), -0.5, n_tx - 0.5
+    else:
+        vmax = float(finite.max()) if finite.size else 0.0
+        vmin = max(float(finite.min()), vmax - 80.0) if finite.size else -100.0
+        cm = "viridis"
     if len(cmap.grid.shape) == 2:
         x, y, c = cmap.grid.x, cmap.grid.y, cmap.grid.cell_m
-        im = ax.imshow(shown, origin="lower", extent=(x[0] - c / 2, x[-1] + c / 2,
-                                                      y[0] - c / 2, y[-1] + c / 2),
-                       cmap="viridis", vmin=vmin, vmax=vmax, interpolation="nearest")
+        extent = (x[0] - c / 2, x[-1] + c / 2, y[0] - c / 2, y[-1] + c / 2)
+        for cells, colour in ((no_path, figures.NO_PATH_COLOUR), (mask, figures.MASKED_COLOUR)):
+            ax.imshow(np.where(cells, 1.0, np.nan), origin="lower", extent=extent,
+                      cmap=ListedColormap([colour]), vmin=0, vmax=1, interpolation="nearest")
+        im = ax.imshow(np.ma.masked_invalid(shown), origin="lower", extent=extent, cmap=cm,
+                       vmin=vmin, vmax=vmax, interpolation="nearest")
+        ax.set_xlim(extent[0], extent[1])
+        ax.set_ylim(extent[2], extent[3])
     else:
         p = cmap.grid.points
-        im = ax.scatter(p[:, 0], p[:, 1], c=shown, cmap="viridis", vmin=vmin, vmax=vmax, s=8)
+        ax.scatter(p[no_path, 0], p[no_path, 1], c=figures.NO_PATH_COLOUR, s=8)
+        ax.scatter(p[mask, 0], p[mask, 1], c=figures.MASKED_COLOUR, s=8)
+        im = ax.scatter(p[:, 0], p[:, 1], c=np.ma.masked_invalid(shown), cmap=cm, vmin=vmin,
+                        vmax=vmax, s=8)
+    ax.set_facecolor(figures.BACKGROUND)
     if scene is not None:
-        z0 = scene.bounds[0, 2] + 1e-6 * scene.scale
-        polys = footprint_polygons(scene, z0)
-        if polys:
-            ax.add_collection(PolyCollection(polys, facecolor="0.85", edgecolor="0.4",
-                                             linewidth=0.2, zorder=2))
+        figures.draw_outlines(ax, figures.building_outlines(scene))
     ax.plot(cmap.transmitters[:, 0], cmap.transmitters[:, 1], "r^", markersize=9,
-            markeredgecolor="k", zorder=3, label="transmitter")
+            markeredgecolor="k", zorder=4, label="transmitter" if n_tx == 1 else "transmitters")
+    for k, t in enumerate(cmap.transmitters if n_tx > 1 else []):
+        ax.annotate(names[k], t[:2], textcoords="offset points", xytext=(5, 5), fontsize=7,
+                    zorder=5)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal")
-    ax.set_title(title or f"path gain at {cmap.frequency_hz / 1e9:g} GHz")
-    fig.colorbar(im, ax=ax, label="path gain [dB]", shrink=0.85)
-    ax.legend(loc="upper right", fontsize=8)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", bbox_inches="tight")
-    plt.close(fig)
-    return buf.getvalue()
+    meta = cmap.metadata or {}
+    scene_name = meta.get("scene") or (scene.name if scene is not None else "")
+    height = cmap.grid.height_m
+    orders = figures.orders_text(meta.get("solver"))
+    ax.set_title(title or (f"{scene_name}: {what} at {figures.frequency_text(cmap.frequency_hz)}"
+                           + (f", rx at {height:g} m" if height is not None else "")
+                           + (f", {orders}" if orders else "")), fontsize=9)
+    bar = figures.colorbar(fig, ax, im, label)
+    if layer == "best_server":
+        bar.set_ticks(range(n_tx))
+        bar.set_ticklabels(names)
+    figures.legend_patches(ax, [(figures.NO_PATH_COLOUR, "no path"),
+                                (figures.MASKED_COLOUR, "inside buildings (not computed)")])
+    return fig
 
 
-def write_coverage(cmap: CoverageMap, out_dir: Path, scene=None) -> dict[str, Path]:
-    """Write coverage.npz, coverage.png and summary.json into ``out_dir``."""
+def coverage_png_bytes(cmap: CoverageMap, scene=None, title: str | None = None,
+                       layer: str | int = "best",
+                       transmitter_names: list[str] | None = None) -> bytes:
+    """PNG of one layer of the map (:func:`coverage_figure`)."""
+    from raypath.simulator.io import figures
+
+    return figures.png_bytes(coverage_figure(cmap, scene, layer, transmitter_names, title))
+
+
+def write_coverage(cmap: CoverageMap, out_dir: Path, scene=None,
+                   transmitter_names: list[str] | None = None) -> dict[str, Path]:
+    """Write coverage.npz, coverage.png and summary.json into ``out_dir``; with several
+    transmitters also coverage_tx<k>.png, best_server.png and sinr.png."""
     out_dir = Path(out_dir)
     files = {"npz": out_dir / "coverage.npz", "png": out_dir / "coverage.png",
              "json": out_dir / "summary.json"}
     write_atomic(files["npz"], coverage_npz_bytes(cmap))
-    write_atomic(files["png"], coverage_png_bytes(cmap, scene))
+    write_atomic(files["png"], coverage_png_bytes(cmap, scene,
+                                                  transmitter_names=transmitter_names))
+    if len(cmap.transmitters) > 1:
+        layers = [*range(len(cmap.transmitters)), "best_server", "sinr"]
+        for layer in layers:
+            name = f"coverage_tx{layer}" if isinstance(layer, int) else str(layer)
+            files[name] = out_dir / f"{name}.png"
+            write_atomic(files[name], coverage_png_bytes(cmap, scene, layer=layer,
+                                                         transmitter_names=transmitter_names))
     write_atomic(files["json"], json_bytes(summary(cmap)))
     return files

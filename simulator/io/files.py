@@ -7,8 +7,29 @@ import tempfile
 from pathlib import Path
 
 
+def file_mode() -> int:
+    """The mode a new file gets from the process umask (``0o644`` for the usual 022).
+
+    :func:`tempfile.mkstemp` creates files ``0o600``; results are meant to be read by a
+    colleague or a web server, so they get the mode ``open()`` would give them. The umask
+    is read from ``/proc/self/status`` where there is one (setting it to read it back
+    would race with other threads creating files).
+    """
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return 0o666 & ~int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename
+    (the file gets the umask's mode, :func:`file_mode`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -17,6 +38,7 @@ def write_atomic(path: Path, data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+            os.fchmod(f.fileno(), file_mode())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

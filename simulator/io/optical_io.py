@@ -97,44 +97,66 @@ def h_npz_bytes(res: ImpulseResponse) -> bytes:
         h_total=res.h_total, h_total_stderr=res.h_total_stderr, power_w=res.power_w,
         power_stderr_w=res.power_stderr_w, total_stderr_w=res.total_stderr_w,
         mean_delay_s=res.mean_delay_s, rms_delay_spread_s=res.rms_delay_spread_s,
-        sources=np.array(res.transmitter_names, dtype=str), receivers=np.array(res.receiver_names, dtype=str),
+        sources=np.array(res.transmitter_names, dtype=str),
+        receivers=np.array(res.receiver_names, dtype=str),
         method=res.method, bin_width_s=res.grid.bin_width_s)
     return buf.getvalue()
 
 
-def plot_png_bytes(res: ImpulseResponse, title: str = "", max_orders: int = 6) -> bytes:
-    """h(t) per bounce order and total for pair (0, 0), linear axes in ns (as Barry's
-    figures); the LOS term is drawn as a stem of its power. Needs matplotlib."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+MAX_PANELS = 16
+"""Pairs drawn one panel each (a grid of sources x receivers); beyond, the first ones."""
 
+
+def ir_figure(res: ImpulseResponse, title: str = "", max_orders: int = 6):
+    """h(t) per bounce order and in total, one panel per (source, receiver) pair (a grid,
+    up to :data:`MAX_PANELS`), linear axes in ns as Barry's figures; the LOS delay and
+    power are marked in each panel."""
+    from raypath.simulator.io import figures
+
+    n_src, n_rx = res.h.shape[:2]
+    pairs = [(i, j) for i in range(n_src) for j in range(n_rx)][:MAX_PANELS]
+    cols = min(len(pairs), 4)
+    rows = -(-len(pairs) // cols)
+    fig = figures.new_figure(4.2 * cols if cols > 1 else 8.0, 3.2 * rows if cols > 1 else 4.5)
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
     t_ns = res.grid.centres_s * 1e9
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    h = res.h[0, 0]
-    for k in range(1, min(res.bounces, max_orders) + 1):
-        ax.plot(t_ns, h[k], lw=1.0, label=f"order {k} ({res.power_w[0, 0, k]:.3g} W)")
-    if res.bounces > max_orders:
-        ax.plot(t_ns, h[max_orders + 1:].sum(axis=0), lw=1.0,
-                label=f"orders {max_orders + 1}-{res.bounces}")
-    ax.plot(t_ns, h[1:].sum(axis=0), "k", lw=1.2, label="diffuse total")
-    if res.power_w[0, 0, 0] > 0:
-        t_los = res.delay_moments[0, 0, 0, 0] / res.power_w[0, 0, 0] * 1e9
-        ax.axvline(t_los, color="grey", ls=":", label=f"LOS ({res.power_w[0, 0, 0]:.3g} W)")
-    ax.set_xlabel("t [ns]")
-    ax.set_ylabel("h(t) [1/s]")
-    ax.set_title(title or f"{res.transmitter_names[0]} -> {res.receiver_names[0]} ({res.method} side, "
-                          f"{res.paths:,} paths)", fontsize=10)
-    nz = np.flatnonzero(h.sum(axis=0) > 0)
-    if len(nz):
-        ax.set_xlim(0, t_ns[min(len(t_ns) - 1, nz[-1] + 1)])
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    buf = io.BytesIO()
+    for ax, (i, j) in zip(axes, pairs):
+        h = res.h[i, j]
+        for k in range(1, min(res.bounces, max_orders) + 1):
+            ax.plot(t_ns, h[k], lw=1.0, label=f"order {k} ({res.power_w[i, j, k]:.3g} W)")
+        if res.bounces > max_orders:
+            ax.plot(t_ns, h[max_orders + 1:].sum(axis=0), lw=1.0,
+                    label=f"orders {max_orders + 1}-{res.bounces}")
+        ax.plot(t_ns, h[1:].sum(axis=0), "k", lw=1.2, label="diffuse total")
+        if res.power_w[i, j, 0] > 0:
+            t_los = res.delay_moments[i, j, 0, 0] / res.power_w[i, j, 0] * 1e9
+            ax.axvline(t_los, color="red", ls=":", lw=1.2,
+                       label=f"LOS at {t_los:.2f} ns ({res.power_w[i, j, 0]:.3g} W)")
+        else:
+            ax.text(0.98, 0.95, "no LOS", transform=ax.transAxes, ha="right", va="top",
+                    fontsize=7)
+        ax.set_xlabel("t [ns]")
+        ax.set_ylabel("h(t) [1/s]")
+        ax.set_title(f"{res.transmitter_names[i]} -> {res.receiver_names[j]}", fontsize=9)
+        nz = np.flatnonzero(h.sum(axis=0) > 0)
+        if len(nz):
+            ax.set_xlim(0, t_ns[min(len(t_ns) - 1, nz[-1] + 1)])
+        ax.legend(fontsize=6 if cols > 1 else 8)
+        ax.grid(alpha=0.3)
+    for ax in axes[len(pairs):]:
+        ax.set_visible(False)
+    shown = "" if len(pairs) == n_src * n_rx else f", first {len(pairs)} of {n_src * n_rx} pairs"
+    fig.suptitle(title or f"impulse responses ({res.method} side, {res.paths:,} paths, "
+                          f"{res.bounces} bounces{shown})", fontsize=10)
     fig.tight_layout()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    return fig
+
+
+def plot_png_bytes(res: ImpulseResponse, title: str = "", max_orders: int = 6) -> bytes:
+    """PNG of :func:`ir_figure`."""
+    from raypath.simulator.io import figures
+
+    return figures.png_bytes(ir_figure(res, title, max_orders))
 
 
 def read_pulse(path: Path) -> tuple[np.ndarray, float]:

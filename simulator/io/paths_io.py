@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from raypath.simulator.errors import RaypathError
-from raypath.simulator.io.files import json_compatible
+from raypath.simulator.io.files import json_compatible, write_atomic
 
 if TYPE_CHECKING:
     from raypath.simulator.paths.pathset import PathSet
@@ -59,13 +59,21 @@ def pathset_to_json(ps: PathSet) -> dict:
 
 
 def write_paths_json(ps: PathSet, path: str | Path) -> None:
-    Path(path).write_text(json.dumps(pathset_to_json(ps)) + "\n")
+    write_atomic(Path(path), (json.dumps(pathset_to_json(ps)) + "\n").encode())
+
+
+def paths_npz_bytes(ps: PathSet) -> bytes:
+    """The ``.npz`` file of a path set: every array under its attribute name, plus
+    ``frequency_hz`` and ``metadata_json``."""
+    arrays = {name: getattr(ps, name) for name in ARRAY_FIELDS}
+    buf = io.BytesIO()
+    np.savez_compressed(buf, frequency_hz=np.float64(ps.frequency_hz),
+                        metadata_json=np.array(json.dumps(json_compatible(ps.metadata))), **arrays)
+    return buf.getvalue()
 
 
 def write_paths_npz(ps: PathSet, path: str | Path) -> None:
-    arrays = {name: getattr(ps, name) for name in ARRAY_FIELDS}
-    np.savez_compressed(path, frequency_hz=np.float64(ps.frequency_hz),
-                        metadata_json=np.array(json.dumps(json_compatible(ps.metadata))), **arrays)
+    write_atomic(Path(path), paths_npz_bytes(ps))
 
 
 def read_paths_arrays(path: str | Path) -> dict:
@@ -102,7 +110,7 @@ def paths_csv_text(ps: PathSet) -> str:
 
 
 def write_paths_csv(ps: PathSet, path: str | Path) -> None:
-    Path(path).write_text(paths_csv_text(ps))
+    write_atomic(Path(path), paths_csv_text(ps).encode())
 
 
 WRITERS = {".json": write_paths_json, ".npz": write_paths_npz, ".csv": write_paths_csv}

@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
+from raypath.physics.keys import unknown_key_message
 from raypath.physics.materials import (MaterialParameterError, UnknownMaterialError,
                                        material_from_spec)
 from raypath.simulator.errors import SceneError
-from raypath.physics.keys import unknown_key_message
 from raypath.simulator.io.scene_file import SCENE_KEYS, read_description
 from raypath.visibility.tunnel_geometry import (CircularProfile, CurvedSection,
                                                 RectangularProfile, StraightSection, Tunnel,
@@ -69,7 +69,10 @@ def load_tunnel(spec: str | os.PathLike) -> tuple[Tunnel, dict[str, Any]]:
     path = resolve_tunnel(spec)
     data = read_description(path)
     info = {"name": str(data.get("name", path.stem)), "description": data.get("description", ""),
-            "file": str(path)}
+            "file": str(path),
+            "transmitters": [{"name": str(d.get("name", f"tx_{k}")), "position": d["position"]}
+                             for k, d in enumerate(data.get("transmitters") or [])
+                             if isinstance(d, dict) and "position" in d]}
     tunnel, warnings = tunnel_from_description(data, where=str(path))
     info["warnings"] = warnings
     return tunnel, info

@@ -77,19 +77,25 @@ def write_tunnel_results(out_dir: str | Path, paths, frequency_hz: float, polari
     dist = axis_distance_m(paths.tunnel, paths.transmitters[0], paths.receivers)
     write_atomic(files["axis"], axis_csv_text(dist, gain_db).encode())
     write_atomic(files["cir"], cir_csv_text(paths, ps.a, cir_rx).encode())
-    _plot(files["plot"], paths, ps.a, dist, gain_db, frequency_hz, polarization, cir_rx)
+    _plot(files["plot"], paths, ps.a, dist, gain_db, frequency_hz, polarization, cir_rx,
+          (metadata or {}).get("name", ""))
     return files
 
 
-def _plot(path: Path, paths, a, dist, gain_db, f, pol, cir_rx) -> None:
-    import matplotlib
+PDP_RANGE_DB = 40.0
+"""Dynamic range of the power-delay profile panel: paths weaker than the strongest by
+more than this are left out of it."""
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
+def tunnel_figure(paths, a, dist, gain_db, f, pol, cir_rx, name: str = ""):
+    """Path gain along the axis [dB] against free space, and the power-delay profile of
+    receiver ``cir_rx`` (paths within :data:`PDP_RANGE_DB` of the strongest), titled by
+    its distance along the axis."""
     from raypath.physics.materials import SPEED_OF_LIGHT
+    from raypath.simulator.io import figures
 
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig = figures.new_figure(11.0, 4.2)
+    ax = fig.subplots(1, 2)
     lam = SPEED_OF_LIGHT / f
     d_fs = np.linalg.norm(paths.receivers - paths.transmitters[0], axis=1)
     ax[0].plot(dist, gain_db, "-", lw=1, label=f"tunnel ({pol}-pol)")
@@ -100,19 +106,35 @@ def _plot(path: Path, paths, a, dist, gain_db, f, pol, cir_rx) -> None:
     ax[0].grid(True, alpha=0.3)
     ax[0].legend(fontsize=8)
     idx = paths.for_receiver(cir_rx)
+    kept = 0
     if idx.size:
         g = 20 * np.log10(np.maximum(np.abs(a[idx]), 1e-300))
-        ax[1].stem(paths.delay_s[idx] * 1e9, g, bottom=float(g.min()) - 10, markerfmt=".")
+        floor = float(g.max()) - PDP_RANGE_DB
+        strong = g >= floor
+        kept = int(strong.sum())
+        t_ns = paths.delay_s[idx][strong] * 1e9
+        ax[1].vlines(t_ns, floor, g[strong], lw=0.8, color="C0")
+        ax[1].plot(t_ns, g[strong], ".", color="C0", markersize=3)
+        ax[1].set_ylim(floor, float(g.max()) + 3)
+    else:
+        ax[1].text(0.5, 0.5, "no path reaches this receiver", transform=ax[1].transAxes,
+                   ha="center", va="center")
     ax[1].set_xlabel("delay [ns]")
-    ax[1].set_ylabel("|a|^2 [dB]")
-    ax[1].set_title(f"CIR at receiver {cir_rx}", fontsize=9)
+    ax[1].set_ylabel("path power |a|^2 [dB]")
+    ax[1].set_title(f"power-delay profile at {dist[cir_rx]:.0f} m ({kept} of {idx.size} paths "
+                    f"within {PDP_RANGE_DB:g} dB)", fontsize=9)
     ax[1].grid(True, alpha=0.3)
-    fig.suptitle(f"{f / 1e9:g} GHz, {paths.num_paths} paths", fontsize=9)
+    fig.suptitle(f"{name + ': ' if name else ''}{f / 1e9:g} GHz, {pol} polarisation, "
+                 f"{paths.num_paths} paths", fontsize=9)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    write_atomic(path, buf.getvalue())
+    return fig
+
+
+def _plot(path: Path, paths, a, dist, gain_db, f, pol, cir_rx, name: str = "") -> None:
+    from raypath.simulator.io import figures
+
+    write_atomic(path, figures.png_bytes(tunnel_figure(paths, a, dist, gain_db, f, pol,
+                                                       cir_rx, name)))
 
 
 def write_tunnel_mesh(tunnel, path: str | Path, facets: int = 32,

@@ -54,9 +54,11 @@ import numpy.typing as npt
 
 from raypath.physics.optics import (SPEED_OF_LIGHT, brdf, sample_brdf,
                                     sample_cosine_power, to_world)
+from raypath.simulator import budget
 from raypath.simulator.optical.quadrature import los_response
 from raypath.simulator.optical.response import ImpulseResponse
-from raypath.simulator.optical.setup import (RAY_EPSILON, Method, OpticalError, OpticalProgress, OpticalScene, TimeGrid)
+from raypath.simulator.optical.setup import (RAY_EPSILON, Method, OpticalError, OpticalProgress,
+                                             OpticalScene, TimeGrid)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -416,8 +418,12 @@ def trace_receiver(opt: OpticalScene, paths: int, bounces: int, grid: TimeGrid, 
 
 
 def impulse_response(opt: OpticalScene, method: Method, paths: int, bounces: int,
-                     grid: TimeGrid, **kw) -> ImpulseResponse:
-    """Dispatch to :func:`trace_emitter` or :func:`trace_receiver` by ``method``."""
+                     grid: TimeGrid, budget_s: float | None = None, **kw) -> ImpulseResponse:
+    """Dispatch to :func:`trace_emitter` or :func:`trace_receiver` by ``method``, after
+    checking the estimated time against ``budget_s`` (:mod:`raypath.simulator.budget`)."""
+    starts, targets = ((len(opt.sources), len(opt.receivers)) if method == "emitter"
+                       else (len(opt.receivers), len(opt.sources)))
+    budget.check(budget.optical_segments(paths, bounces, starts, targets), budget_s)
     if method == "emitter":
         return trace_emitter(opt, paths, bounces, grid, **kw)
     if method == "receiver":

@@ -49,6 +49,8 @@ class OpticalSolver:
         path runs K bounces).
     default_reflectance : float, optional
         Lambertian reflectance of objects that give none (else they are an error).
+    budget_s : float, optional
+        Refuse a run estimated to take longer [s] (default ``RAYPATH_BUDGET_S`` or one hour).
     """
 
     method: Method = "receiver"
@@ -59,6 +61,7 @@ class OpticalSolver:
     seed: int | None = None
     russian_roulette: bool = True
     default_reflectance: float | None = None
+    budget_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.method not in ("emitter", "receiver"):
@@ -96,7 +99,7 @@ class OpticalSolver:
                          self.t_max_s, n_pairs=opt.n_pairs)
         return impulse_response(opt, self.method, int(self.paths), int(self.bounces), grid,
                                 seed=self.seed, russian_roulette=self.russian_roulette,
-                                progress=progress)
+                                progress=progress, budget_s=self.budget_s)
 
 
 def _device(spec: Any, index: int, parse):

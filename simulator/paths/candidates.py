@@ -31,6 +31,7 @@ which keeps the test conservative and cheap.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Protocol
@@ -49,8 +50,24 @@ BEAM_TOLERANCE = 1e-7
 """A face is outside a beam only if outside by more than this fraction of the scene size."""
 PARENT_CHUNK = 1 << 22
 """Parent x face-hull-vertex entries per beam-pruning batch; bounds memory."""
-MAX_CANDIDATES = 50_000_000
-"""Refuse to enumerate more candidate sequences than this (raise, never truncate)."""
+MAX_CANDIDATES = int(os.environ.get("RAYPATH_MAX_CANDIDATES", 50_000_000))
+"""Refuse to enumerate more candidate sequences than this (raise, never truncate); about
+100 bytes each at depth 3 (set with the RAYPATH_MAX_CANDIDATES environment variable)."""
+EXPANSION_CHUNK = 1 << 22
+"""(parent, node) pairs expanded at a time: the tree's memory follows the kept children."""
+
+
+class TreeTooLarge(RaypathError):
+    """The candidate tree would exceed its limit (raised before it is built, or as it is)."""
+
+    def __init__(self, depth: int, built: int, projected: float | None, limit: int) -> None:
+        self.depth, self.built, self.projected, self.limit = depth, built, projected, limit
+        grow = (f": depth {depth} alone would add about {projected:.3g} more" if projected
+                else f" while building depth {depth}")
+        super().__init__(f"the path tree would exceed {limit:,} candidate sequences ({built:,} "
+                         f"up to depth {depth - 1}{grow}); lower the interaction orders "
+                         f"(--max-reflections, --max-transmissions, --max-depth) or raise "
+                         f"RAYPATH_MAX_CANDIDATES")
 
 
 @dataclass(frozen=True, eq=False)
@@ -291,7 +308,8 @@ class _TreeExpansion:
 
     def generate(self, geometry: FaceGeometry, source: FloatArray, max_num_reflections: int,
                  max_num_transmissions: int, max_depth: int,
-                 max_num_diffractions: int = 0) -> list[CandidateGroup]:
+                 max_num_diffractions: int = 0, max_candidates: int | None = None
+                 ) -> list[CandidateGroup]:
         n_faces = len(geometry)
         n_wedges = geometry.num_wedges if max_num_diffractions > 0 else 0
         n_nodes = n_faces + n_wedges
@@ -305,54 +323,75 @@ class _TreeExpansion:
         wedge_faces = geometry.wedge_faces
         groups: list[CandidateGroup] = []
         total = 0
+        max_candidates = MAX_CANDIDATES if max_candidates is None else int(max_candidates)
         for depth in range(max_depth):
             if n_nodes == 0 or len(faces) == 0:
                 groups.append(CandidateGroup(np.zeros((0, depth + 1), np.int64),
                                              np.zeros((0, depth + 1), np.uint8)))
                 faces = faces[:0]
                 continue
-            parent = np.repeat(np.arange(len(faces)), n_nodes)
-            child = np.tile(np.arange(n_nodes), len(faces))
-            lp = last[parent]
-            ok = child != lp
-            if n_wedges:
-                w_after = child >= n_faces          # wedge child after one of its faces
-                ok &= ~(w_after & np.any(wedge_faces[np.where(w_after, child - n_faces, 0)]
-                                         == lp[:, None], axis=1))
-                f_after = (lp >= n_faces) & (child < n_faces)   # face child after its wedge
-                ok &= ~(f_after & np.any(wedge_faces[np.where(f_after, lp - n_faces, 0)]
-                                         == child[:, None], axis=1))
-            parent, child = parent[ok], child[ok]
-            keep = self.keep(geometry, last, images, parent, child)
-            parent, child = parent[keep], child[keep]
-            is_wedge = child >= n_faces
-            new_f, new_t, new_img, new_last = [], [], [], []
-            new_counts: dict[int, list] = {c: [] for c in counts}
-            for code in (InteractionType.REFLECTION, InteractionType.TRANSMISSION, InteractionType.DIFFRACTION):
-                sel = (counts[code][parent] < limits[code]) & (
-                    is_wedge if code == InteractionType.DIFFRACTION else ~is_wedge)
-                p, c = parent[sel], child[sel]
-                prim = c - n_faces if code == InteractionType.DIFFRACTION else c
-                new_f.append(np.concatenate([faces[p], prim[:, None]], axis=1))
-                new_t.append(np.concatenate([types[p], np.full((len(p), 1), code, np.uint8)], 1))
-                img = images[p]
-                if code == InteractionType.REFLECTION:
-                    img = _reflect(img, geometry.normal[c], geometry.offset[c])
-                elif code == InteractionType.DIFFRACTION:
-                    img = np.full_like(img, np.nan)     # no image source past an edge
-                new_img.append(img)
-                new_last.append(c)
-                for k in counts:
-                    new_counts[k].append(counts[k][p] + (k == code))
-            faces, types = np.concatenate(new_f), np.concatenate(new_t)
-            images, last = np.concatenate(new_img), np.concatenate(new_last)
-            counts = {k: np.concatenate(v) for k, v in new_counts.items()}
+            if depth >= 2 and len(groups[-2].faces):
+                growth = len(faces) / len(groups[-2].faces)
+                if total + len(faces) * growth > max_candidates:
+                    raise TreeTooLarge(depth + 1, total, len(faces) * growth, max_candidates)
+            level = [[] for _ in range(7)]
+            per = max(1, EXPANSION_CHUNK // max(n_nodes, 1))
+            for p0 in range(0, len(faces), per):
+                out = self._children(geometry, faces, types, images, last, counts, limits,
+                                     np.arange(p0, min(len(faces), p0 + per)), n_faces,
+                                     n_wedges, wedge_faces)
+                for acc, part in zip(level, out):
+                    acc.append(part)
+                if total + sum(len(a) for codes in level[0] for a in codes) > max_candidates:
+                    raise TreeTooLarge(depth + 1, total, None, max_candidates)
+            faces, types, images, last = (_join(level[0]), _join(level[1]), _join(level[2]),
+                                          _join(level[3]))
+            counts = {code: _join(level[4 + i]) for i, code in enumerate(counts)}
             total += len(faces)
-            if total > MAX_CANDIDATES:
-                raise RaypathError(f"more than {MAX_CANDIDATES:,} candidate sequences at depth "
-                                   f"{depth + 1}; lower the interaction orders or use beam pruning")
             groups.append(CandidateGroup(faces, types))
         return groups
+
+    def _children(self, geometry, faces, types, images, last, counts, limits, parents,
+                  n_faces, n_wedges, wedge_faces):
+        """The kept children of ``parents``: faces, types, images, last node and the
+        interaction counts, each as per-code lists (reflection, transmission, diffraction
+        order; concatenated by :func:`_join` in that order over all chunks)."""
+        n_nodes = n_faces + n_wedges
+        parent = np.repeat(parents, n_nodes)
+        child = np.tile(np.arange(n_nodes), len(parents))
+        lp = last[parent]
+        ok = child != lp
+        if n_wedges:
+            w_after = child >= n_faces          # wedge child after one of its faces
+            ok &= ~(w_after & np.any(wedge_faces[np.where(w_after, child - n_faces, 0)]
+                                     == lp[:, None], axis=1))
+            f_after = (lp >= n_faces) & (child < n_faces)   # face child after its wedge
+            ok &= ~(f_after & np.any(wedge_faces[np.where(f_after, lp - n_faces, 0)]
+                                     == child[:, None], axis=1))
+        parent, child = parent[ok], child[ok]
+        keep = self.keep(geometry, last, images, parent, child)
+        parent, child = parent[keep], child[keep]
+        is_wedge = child >= n_faces
+        new_f, new_t, new_img, new_last = [], [], [], []
+        new_counts: dict[int, list] = {c: [] for c in counts}
+        for code in (InteractionType.REFLECTION, InteractionType.TRANSMISSION,
+                     InteractionType.DIFFRACTION):
+            sel = (counts[code][parent] < limits[code]) & (
+                is_wedge if code == InteractionType.DIFFRACTION else ~is_wedge)
+            p, c = parent[sel], child[sel]
+            prim = c - n_faces if code == InteractionType.DIFFRACTION else c
+            new_f.append(np.concatenate([faces[p], prim[:, None]], axis=1))
+            new_t.append(np.concatenate([types[p], np.full((len(p), 1), code, np.uint8)], 1))
+            img = images[p]
+            if code == InteractionType.REFLECTION:
+                img = _reflect(img, geometry.normal[c], geometry.offset[c])
+            elif code == InteractionType.DIFFRACTION:
+                img = np.full_like(img, np.nan)     # no image source past an edge
+            new_img.append(img)
+            new_last.append(c)
+            for k in counts:
+                new_counts[k].append(counts[k][p] + (k == code))
+        return (new_f, new_t, new_img, new_last, *(new_counts[k] for k in counts))
 
 
 class BruteForce(_TreeExpansion):
@@ -457,3 +496,7 @@ class BeamPruned(_TreeExpansion):
         return out
 
 
+def _join(parts: list) -> np.ndarray:
+    """Concatenate per-code chunk outputs in code order: ``parts`` is a list (chunks) of
+    lists (codes) of arrays."""
+    return np.concatenate([a for codes in zip(*parts) for a in codes])

@@ -85,7 +85,6 @@ References
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -94,13 +93,12 @@ from raypath.physics import utd
 from raypath.physics.polarization import interface_operator
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.interactions import InteractionType
+from raypath.simulator.paths.models import DIFFRACTION_MODELS, DiffractionModel
 from raypath.simulator.paths.surfaces import face_coefficients
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
 IntArray = npt.NDArray[np.int64]
-DiffractionModel = Literal["luebbers", "holm", "pec", "sionna"]
-DIFFRACTION_MODELS = ("luebbers", "holm", "pec", "sionna")
 NEAR_BOUNDARY_RAD = 1e-6
 NEAR_BOUNDARY_SCALE = 1e-6
 """Within this angle [rad] of a shadow or reflection boundary the side of a UTD term is

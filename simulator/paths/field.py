@@ -38,7 +38,6 @@ References
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -53,14 +52,13 @@ from raypath.simulator.paths.diffraction_field import (diffraction_geometry,
                                                        diffraction_slope_operators,
                                                        path_spreading)
 from raypath.simulator.paths.geometry import PathGeometry
+from raypath.simulator.paths.models import SURFACE_MODELS, SurfaceModel
 from raypath.simulator.paths.pathset import PathSet
 from raypath.simulator.paths.surfaces import face_coefficients
 from raypath.simulator.scene.devices import Receivers, Transmitter
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
-SurfaceModel = Literal["sionna_slab", "multilayer"]
-SURFACE_MODELS = ("sionna_slab", "multilayer")
 
 
 @dataclass(frozen=True, eq=False)

@@ -34,6 +34,7 @@ from raypath.visibility.exact import VisibilityScene
 from raypath.visibility.graph import VisibilityGraph, visible_from_point
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
 
 
 class GraphPruned(BeamPruned):
@@ -127,3 +128,34 @@ class CachedGraphPruned:
 
     def generate(self, *args, **kwargs):
         raise RaypathError("graph pruning needs the scene: call for_scene(scene) first")
+
+
+class RootVisibleBeam(BeamPruned):
+    """Beam pruning, with the first faces restricted to those the transmitter sees.
+
+    The first level of :class:`raypath.simulator.paths.graph_pruning.GraphPruned` without the
+    graph: exact from-point visibility (:func:`raypath.visibility.graph.visible_from_point`,
+    lossless: uncertain faces are kept), so the path set is that of brute force. For
+    scenes whose visibility graph is too large to build (thousands of faces), where
+    beam pruning alone would expand every face at the root.
+    """
+
+    name = "visible"
+
+    def __init__(self, scene) -> None:
+        self._vis = VisibilityScene(scene)
+        self._first: IntArray | None = None
+
+    def generate(self, geometry: FaceGeometry, source: FloatArray, *args, **kwargs):
+        seen = visible_from_point(self._vis, np.asarray(source, dtype=np.float64),
+                                  wedges=kwargs.get("max_num_diffractions", 0) > 0)
+        self._first = seen.nodes            # faces and wedges (node ids, wedges after faces)
+        return super().generate(geometry, source, *args, **kwargs)
+
+    def keep(self, geometry: FaceGeometry, last_face: IntArray, images: FloatArray,
+             parent: IntArray, child: IntArray) -> npt.NDArray[np.bool_]:
+        keep = super().keep(geometry, last_face, images, parent, child)
+        root = last_face[parent] < 0
+        if root.any():
+            keep[root] &= np.isin(child[root], self._first)
+        return keep

@@ -60,6 +60,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from raypath.simulator import budget
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.io.visibility_cache import cached_graph
 from raypath.simulator.paths import diffraction
@@ -116,12 +117,16 @@ class PathSolver:
         ``diffraction_lit_region``); False keeps only ``|phi - phi'| > pi``.
     diffraction_model : {"luebbers", "holm", "pec", "sionna"}
         Lossy-wedge coefficient (:mod:`raypath.simulator.paths.diffraction_field`).
+    budget_s : float, optional
+        Refuse a trace estimated to take longer [s] (:mod:`raypath.simulator.budget`;
+        default ``RAYPATH_BUDGET_S`` or one hour).
     """
 
     def __init__(self, max_num_reflections: int = 3, max_num_transmissions: int = 0,
                  max_depth: int | None = None, los: bool = True, pruning: str = "beam",
                  surface_model: SurfaceModel = "sionna_slab", max_num_diffractions: int = 0,
-                 diffraction_lit_region: bool = True, diffraction_model: str = "luebbers") -> None:
+                 diffraction_lit_region: bool = True, diffraction_model: str = "luebbers",
+                 budget_s: float | None = None) -> None:
         for name, v in (("max_num_reflections", max_num_reflections),
                         ("max_num_transmissions", max_num_transmissions),
                         ("max_num_diffractions", max_num_diffractions)):
@@ -142,9 +147,10 @@ class PathSolver:
         self.diffraction_lit_region = bool(diffraction_lit_region)
         self.diffraction_model = check_model(diffraction_model)
         self.los = bool(los)
-        self.generator = get_generator(pruning)
+        self.generator = get_generator(pruning if pruning != "auto" else "beam")
         self.pruning = pruning
         self.surface_model = surface_model
+        self.budget_s = budget_s
 
     def settings(self) -> dict:
         return {"max_num_reflections": self.max_num_reflections,
@@ -188,6 +194,7 @@ class PathSolver:
                 self.max_num_diffractions) else {}
             groups = generator.generate(geometry, tx, self.max_num_reflections,
                                         self.max_num_transmissions, self.max_depth, **extra)
+            budget.check(budget.pairs(sum(len(g) for g in groups), len(rx)), self.budget_s)
             for group in groups:
                 stats["candidates"].append(len(group))
                 group, diffracted = diffraction.split_group(group)

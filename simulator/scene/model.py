@@ -199,13 +199,12 @@ class Scene:
         """Counts, bounds and hash, as ``raypath info`` prints them (JSON-serialisable)."""
         faces, wedges = self.faces, self.wedges
         per_material = np.bincount(self.triangle_material, minlength=len(self.materials))
-        n_values, n_counts = np.unique(np.round(wedges.n, 6), return_counts=True)
         return {
             "name": self.name,
             "triangles": self.num_triangles,
             "faces": len(faces),
             "wedges": len(wedges),
-            "wedge_n_histogram": {f"{v:g}": int(c) for v, c in zip(n_values, n_counts)},
+            "wedge_n_histogram": wedge_histogram(wedges.n),
             "objects": len(self.object_names),
             "materials": [
                 {"name": m.name, "triangles": int(c), **_material_brief(m)}
@@ -218,6 +217,21 @@ class Scene:
             "warnings": list(self.warnings),
             "stats": dict(self.stats),
         }
+
+
+MAX_HISTOGRAM_KEYS = 12
+"""Distinct exterior angles listed one by one in a scene summary; more are binned."""
+
+
+def wedge_histogram(n: FloatArray) -> dict[str, int]:
+    """Wedge counts by exterior angle ``n`` (wedge angle ``n pi``): one key per value when
+    there are at most :data:`MAX_HISTOGRAM_KEYS`, else bins 0.1 wide (``"1.5-1.6"``)."""
+    values, counts = np.unique(np.round(np.asarray(n, float), 6), return_counts=True)
+    if len(values) <= MAX_HISTOGRAM_KEYS:
+        return {f"{v:g}": int(c) for v, c in zip(values, counts)}
+    lo = np.floor(np.asarray(n, float) * 10.0 + 1e-9) / 10.0
+    bins, bin_counts = np.unique(np.round(lo, 1), return_counts=True)
+    return {f"{b:.1f}-{b + 0.1:.1f}": int(c) for b, c in zip(bins, bin_counts)}
 
 
 def _describe(m: SurfaceMaterial) -> dict:

@@ -107,6 +107,7 @@ import numpy.typing as npt
 
 from raypath.physics.materials import LayerStack
 from raypath.physics.multilayer import fresnel_coefficients, stack_coefficients
+from raypath.simulator import budget
 from raypath.simulator.tunnel.rays import (TunnelInputError, transverse_basis, Segments, sigma_max,
                                            trace_free, trace_sequence, hammersley_directions)
 from raypath.simulator.tunnel.results import Polarization, TunnelPaths, readonly
@@ -163,6 +164,9 @@ class TunnelSolver:
         Each segment is tested against the reception spheres over its length plus
         ``continuation`` times its length of straight continuation (default 1; 0
         tests the segment only, the classical reception-sphere test).
+    budget_s : float, optional
+        Refuse a launch estimated to take longer [s] (:mod:`raypath.simulator.budget`;
+        default ``RAYPATH_BUDGET_S`` or one hour).
     """
 
     max_reflections: int = 30
@@ -175,6 +179,7 @@ class TunnelSolver:
     merge_tolerance_m: float = 1e-6
     continuation: float = 1.0
     direction_bin: float = 30.0
+    budget_s: float | None = None
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_reflections, (int, np.integer)) and
@@ -217,6 +222,8 @@ class TunnelSolver:
             raise TunnelInputError("receivers must be an (M, 3) array of positions, M >= 1")
         _check_inside(tunnel, tx[None, :], "transmitter")
         _check_inside(tunnel, rxs, "receiver")
+        budget.check(budget.tunnel_segments(int(self.rays), int(self.max_reflections)),
+                     self.budget_s)
         report = progress or (lambda stage, frac: None)
         stats: dict = {"rays": int(self.rays), "max_reflections": int(self.max_reflections)}
 
