@@ -46,26 +46,32 @@ CASES = {
     "tunnel_rect_axis_power.csv": ["tunnel", "tunnel_straight_rect", "--frequency", "9e8",
                                    "--tx", "5,0,1.5", "--rx-line", "20,0,1.5:200,0,1.5:10",
                                    "--max-reflections", "8", "--rays", "20000", "--cone", "30",
-                                   "--polarization", "V"],
+                                   "--antenna", "iso:V"],
 }
 """Golden file -> the CLI command that wrote it (its output option is added below)."""
 
-OUTPUT = {"coverage_street_area.npz": "coverage.npz", "coverage_office_area.npz": "coverage.npz",
+OUTPUT = {"paths_office.npz": "paths.npz", "paths_street_diffraction.npz": "paths.npz",
+          "paths_two_rooms_graph.npz": "paths.npz",
+          "coverage_street_area.npz": "coverage.npz", "coverage_office_area.npz": "coverage.npz",
           "ir_barry_a.npz": "h.npz", "cfr_two_rooms.npz": "cfr.npz",
           "tunnel_rect_axis_power.csv": "axis_power.csv"}
-"""Files written into an output folder (the others are written to the --out file)."""
+"""The file of the output folder that is compared with the golden file."""
+
+INTENDED = ("the CLI's pruning default, beam, became auto (it resolves to beam on these "
+            "scenes, and the trace records the generator it used)")
+"""The one intended change of metadata since the golden files were written."""
 
 RENAMED = {"transmitter": "transmitters"}
 """npz keys renamed with the result fields (same values)."""
 
 
 def _run(name: str, tmp_path: Path) -> Path:
-    out = tmp_path / (name if name not in OUTPUT else "out")
+    out = tmp_path / "out"
     env_cache = {"RAYPATH_CACHE_DIR": str(tmp_path / "cache")}
     proc = subprocess.run([RAYPATH, *CASES[name], "--out", str(out)], capture_output=True,
                           text=True, env={**os.environ, **env_cache}, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    return out / OUTPUT[name] if name in OUTPUT else out
+    return out / OUTPUT[name]
 
 
 VARIABLE = re.compile(r"(seconds|_s$|time|per_second|version|cache|file)", re.I)
@@ -80,9 +86,22 @@ def _stable(doc):
     return doc
 
 
+def _as_before(meta: dict, golden: dict) -> dict:
+    """The metadata of today's run in the golden file's vocabulary (:data:`INTENDED`)."""
+    stats = meta.get("stats")
+    used = stats.pop("pruning", None) if isinstance(stats, dict) else None
+    if "pruning_used" not in golden:
+        used = meta.pop("pruning_used", used)
+    solver, before = meta.get("solver", {}), golden.get("solver", {})
+    if solver.get("pruning") == "auto" and before.get("pruning") != "auto":
+        solver["pruning"] = used or meta.get("pruning_used")
+    return meta
+
+
 def _same(key: str, old: np.ndarray, new: np.ndarray) -> None:
     if old.dtype.kind in "US" and old.ndim == 0 and str(old).startswith(("{", "[")):
-        assert _stable(json.loads(str(new))) == _stable(json.loads(str(old))), key
+        golden = json.loads(str(old))
+        assert _stable(_as_before(json.loads(str(new)), golden)) == _stable(golden), key
         return
     assert old.shape == new.shape, key
     if old.dtype.kind in "fc":

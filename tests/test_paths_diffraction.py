@@ -422,21 +422,22 @@ def test_cli_diffraction_options(tmp_path):
 
     from raypath.cli.app import app
 
-    out = tmp_path / "d.json"
+    out = tmp_path / "d"
     args = ["paths", "sionna:simple_wedge", "--tx", "10,10,1", "--rx", "-10,-20,2",
             "--max-reflections", "1", "--max-diffractions", "2", "--no-lit-region",
             "--diffraction-model", "sionna", "--out", str(out)]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
-    doc = json.loads(out.read_text())
+    doc = json.loads((out / "paths.json").read_text())
     solver = doc["metadata"]["solver"]
     assert solver["max_num_diffractions"] == 2 and solver["diffraction_lit_region"] is False
     assert solver["diffraction_model"] == "sionna"
     assert any(p["interactions"] == ["D"] for p in doc["paths"])
     assert any(p["interactions"] == ["D", "D"] for p in doc["paths"])
-    holm = CliRunner().invoke(app, args[:-2] + ["--diffraction-model", "holm"])
+    model = args.index("--diffraction-model") + 1
+    holm = CliRunner().invoke(app, args[:model] + ["holm"] + args[model + 1:-2])
     assert holm.exit_code == 0, holm.output
-    bad = CliRunner().invoke(app, args[:-2] + ["--diffraction-model", "maliuzhinets"])
+    bad = CliRunner().invoke(app, args[:model] + ["maliuzhinets"] + args[model + 1:-2])
     assert bad.exit_code == 2 and "holm" in bad.output
 
 

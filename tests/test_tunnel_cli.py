@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -85,7 +86,7 @@ def test_cli_writes_paths_axis_power_cir_and_plot(tmp_path):
     out = tmp_path / "run"
     r = _run(["tunnel", "tunnel_straight_rect", "--frequency", "2.4e9", "--tx", "5,0.3,1.7",
               "--rx-line", "30,-0.5,1.2:60,-0.5,1.2:4", "--max-reflections", "4",
-              "--rays", "8000", "--cone", "60", "--polarization", "H", "--out", str(out)])
+              "--rays", "8000", "--cone", "60", "--antenna", "iso:H", "--out", str(out)])
     assert r.exit_code == 0, r.output
     data = json.loads((out / "paths.json").read_text())
     assert set(data) == {"frequency_hz", "tx", "receivers", "paths", "metadata"}
@@ -107,6 +108,32 @@ def test_cli_writes_paths_axis_power_cir_and_plot(tmp_path):
     cir = list(csv.DictReader((out / "cir.csv").open()))
     assert len(cir) == per_rx[-1]
     assert (out / "tunnel.png").stat().st_size > 1000
+    # paths.npz holds the same paths; summary.json lists the files and the settings
+    from raypath.simulator.paths.pathset import PathSet
+
+    full = PathSet.load(out / "paths.npz")
+    assert full.num_paths == len(data["paths"]) and "truncated" not in data
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["polarization"] == "H" and summary["paths"] == full.num_paths
+    assert {Path(f).name for f in summary["files"]} == {
+        "paths.npz", "paths.json", "axis_power.csv", "cir.csv", "tunnel.png", "summary.json"}
+
+
+def test_big_tunnel_runs_shorten_paths_json_and_say_so(tmp_path, monkeypatch):
+    from raypath.simulator.io import paths_io
+
+    monkeypatch.setattr(paths_io, "MAX_JSON_PATHS", 10)
+    monkeypatch.setattr(paths_io.summarised_json, "__defaults__", (10,))
+    monkeypatch.setattr(paths_io.shortened_note, "__defaults__", (10,))
+    out = tmp_path / "big"
+    r = _run(["tunnel", "tunnel_straight_rect", "--frequency", "900MHz", "--tx", "5,0,1.5",
+              "--rx-line", "20,0,1.5:40,0,1.5:3", "--max-reflections", "4", "--rays", "4000",
+              "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    data = json.loads((out / "paths.json").read_text())
+    assert len(data["paths"]) == 10 and data["truncated"]["paths"] > 10
+    summary = json.loads(r.stdout)
+    assert any("paths.json lists the first 10" in w for w in summary["warnings"])
 
 
 @pytest.mark.parametrize("args,match", [
@@ -114,7 +141,8 @@ def test_cli_writes_paths_axis_power_cir_and_plot(tmp_path):
     (["--tx", "5,0"], "X,Y,Z"),
     (["--rx-line", "1,0,1:2,0,1"], "X0,Y0,Z0:X1,Y1,Z1:N"),
     (["--frequency", "-1"], "frequency"),
-    (["--polarization", "X"], "polarization"),
+    (["--antenna", "iso:X"], "--antenna"),
+    (["--antenna", "tr38901"], "iso:V or iso:H"),
     (["--cone", "0"], "cone"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, match):
@@ -148,7 +176,7 @@ def test_cli_receivers_along_a_curved_axis(tmp_path):
     assert r.exit_code == 2 and "arc lengths" in r.output
     r = _run(["tunnel", "tunnel_curved", "--frequency", "9e8", "--tx", "5,0,1.5",
               "--out", str(tmp_path / "y")])
-    assert r.exit_code == 2 and "exactly one of" in r.output
+    assert r.exit_code == 2 and "give --rx X,Y,Z, --rx-line" in r.output
 
 
 def test_cli_torus_bend_end_to_end(tmp_path):

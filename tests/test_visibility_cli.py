@@ -34,32 +34,39 @@ objects:
     return p
 
 
+def _stats(result) -> dict:
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout)["stats"]
+
+
 def test_build_then_load_from_out_and_cache(scene_file, tmp_path, monkeypatch):
     monkeypatch.setenv("RAYPATH_CACHE_DIR", str(tmp_path / "cache"))
-    out = tmp_path / "g.npz"
-    first = runner.invoke(app, ["visibility", str(scene_file), "--out", str(out), "--stats-json",
-                                "--workers", "1"])
-    assert first.exit_code == 0, first.output
-    s1 = json.loads(first.output)
-    assert s1["origin"] == "built" and out.is_file() and s1["arcs"] > 0
-    again = runner.invoke(app, ["visibility", str(scene_file), "--out", str(out), "--stats-json"])
-    assert json.loads(again.output)["origin"] == f"loaded from {out}"
-    other = tmp_path / "h.npz"
-    third = runner.invoke(app, ["visibility", str(scene_file), "--out", str(other), "--stats-json"])
-    assert json.loads(third.output)["origin"] == "loaded from cache"
+    out = tmp_path / "g"
+    s1 = _stats(runner.invoke(app, ["visibility", str(scene_file), "--out", str(out), "--json",
+                                    "--workers", "1"]))
+    assert s1["origin"] == "built" and (out / "graph.npz").is_file() and s1["arcs"] > 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stats"]["arcs"] == s1["arcs"] and summary["command"] == "visibility"
+    again = _stats(runner.invoke(app, ["visibility", str(scene_file), "--out", str(out), "--json"]))
+    assert again["origin"] == f"loaded from {out / 'graph.npz'}"
+    other = tmp_path / "h"
+    third = _stats(runner.invoke(app, ["visibility", str(scene_file), "--out", str(other),
+                                       "--json"]))
+    assert third["origin"] == "loaded from cache"
     # other options -> other key -> rebuilt
-    fourth = runner.invoke(app, ["visibility", str(scene_file), "--out", str(other), "--stats-json",
-                                 "--max-cells", "10"])
-    assert json.loads(fourth.output)["origin"] == "built"
+    fourth = _stats(runner.invoke(app, ["visibility", str(scene_file), "--out", str(other),
+                                        "--json", "--max-cells", "10"]))
+    assert fourth["origin"] == "built"
 
 
 def test_json_export_refers_to_file_triangles(scene_file, tmp_path, monkeypatch):
     monkeypatch.setenv("RAYPATH_CACHE_DIR", str(tmp_path / "cache"))
-    out, js = tmp_path / "g.npz", tmp_path / "g.json"
-    result = runner.invoke(app, ["visibility", str(scene_file), "--out", str(out), "--json", str(js)])
+    out = tmp_path / "g"
+    result = runner.invoke(app, ["visibility", str(scene_file), "--out", str(out),
+                                 "--export-json"])
     assert result.exit_code == 0, result.output
     assert "arcs" in result.output
-    data = json.loads(js.read_text())
+    data = json.loads((out / "graph.json").read_text())
     scene = load_scene(scene_file)
     assert set(data) == {"nodes", "arcs", "stats"}
     faces = [n for n in data["nodes"] if n["kind"] == "face"]
@@ -81,10 +88,13 @@ def test_json_export_refers_to_file_triangles(scene_file, tmp_path, monkeypatch)
 
 
 def test_bad_scene_and_bad_out_are_one_line_errors(tmp_path):
-    r = runner.invoke(app, ["visibility", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "g.npz")])
-    assert r.exit_code == 2 and "error" in r.output
+    r = runner.invoke(app, ["visibility", str(tmp_path / "missing.yaml"), "--out",
+                            str(tmp_path / "g")])
+    assert r.exit_code == 2 and r.output.startswith("error:") and r.output.count("\n") == 1
+    assert not (tmp_path / "g").exists()
+    (tmp_path / "g.txt").write_text("a file")
     r = runner.invoke(app, ["visibility", "office", "--out", str(tmp_path / "g.txt")])
-    assert r.exit_code == 2 and ".npz" in r.output
+    assert r.exit_code == 2 and "is a file; give a folder" in r.output
 
 
 def test_cache_key_depends_on_scene_and_options(tmp_path):
@@ -118,12 +128,12 @@ def test_round_trip_keeps_everything(tmp_path):
 def test_oracle_option_is_flagged_lossy_and_not_taken_for_the_exact_graph(scene_file, tmp_path,
                                                                           monkeypatch):
     monkeypatch.setenv("RAYPATH_CACHE_DIR", str(tmp_path / "cache"))
-    out = tmp_path / "o.npz"
+    out = tmp_path / "o"
     r = runner.invoke(app, ["visibility", str(scene_file), "--out", str(out), "--oracle-rays",
                             "50"])
     assert r.exit_code == 0, r.output
     assert "lossy" in r.output
-    assert load_graph(out).stats["lossy"] is True
-    exact = runner.invoke(app, ["visibility", str(scene_file), "--out", str(out), "--stats-json",
-                                "--workers", "1"])
-    assert json.loads(exact.output)["origin"] == "built"      # the oracle file is not reused
+    assert load_graph(out / "graph.npz").stats["lossy"] is True
+    exact = _stats(runner.invoke(app, ["visibility", str(scene_file), "--out", str(out),
+                                       "--json", "--workers", "1"]))
+    assert exact["origin"] == "built"      # the oracle file is not reused

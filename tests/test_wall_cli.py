@@ -22,7 +22,7 @@ def test_json_output_matches_the_physics():
     result = runner.invoke(app, ["wall", *WALL, "--frequency", "3.5e9", "--angle", "0",
                                  "--angle", "45", "--angle", "90", "--json"])
     assert result.exit_code == 0, result.output
-    records = json.loads(result.stdout)
+    records = json.loads(result.stdout)["coefficients"]
     assert [(r["frequency_hz"], r["angle_deg"]) for r in records] == [
         (3.5e9, 0.0), (3.5e9, 45.0), (3.5e9, 90.0)]
     stack = LayerStack("w", ((get_material("itu_plasterboard"), 0.013),
@@ -51,22 +51,26 @@ def test_table_output():
 
 
 def test_several_frequencies_write_a_plot(tmp_path):
-    out = tmp_path / "wall.png"
-    result = runner.invoke(app, ["wall", *WALL, "--frequency", "1e9", "--frequency", "5e9",
-                                 "--frequency", "2e10", "--angle", "0", "--angle", "60",
-                                 "--json", "--plot", str(out)])
+    out = tmp_path / "wall-out"
+    result = runner.invoke(app, ["wall", *WALL, "--frequency", "1GHz", "--frequency", "5e9",
+                                 "--frequency", "20 GHz", "--angle", "0", "--angle", "60",
+                                 "--json", "--out", str(out)])
     assert result.exit_code == 0, result.output
-    assert len(json.loads(result.stdout)) == 6          # stdout stays pure JSON
-    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert str(out) in result.stderr
+    summary = json.loads(result.stdout)                  # stdout stays pure JSON
+    assert len(summary["coefficients"]) == 6
+    assert {r["frequency_hz"] for r in summary["coefficients"]} == {1e9, 5e9, 2e10}
+    assert (out / "wall.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert str(out / "wall.png") in result.stderr
+    assert json.loads((out / "summary.json").read_text())["coefficients"] == \
+        summary["coefficients"]
 
 
-def test_default_plot_path(tmp_path, monkeypatch):
+def test_no_out_writes_nothing(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     result = runner.invoke(app, ["wall", "--layer", "itu_glass:0.006", "--frequency", "1e9",
                                  "--frequency", "2e9"])
     assert result.exit_code == 0, result.output
-    assert (tmp_path / "wall.png").stat().st_size > 1000
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_validity_warning_goes_to_stderr():

@@ -82,6 +82,8 @@ radar:
   band_hz: [1.0e9, 3.0e9]
   points: 256
   antenna: tr38901
+  max_transmissions: 2
+  max_depth: 5
 """
 
 
@@ -101,7 +103,10 @@ def test_radar_writes_bscans_and_the_background_subtraction(tmp_path):
     diff = np.load(out / "difference.npz")
     np.testing.assert_allclose(diff["r"], np.load(out / "moved.npz")["r"] - scan["r"])
     meta = json.loads(str(scan["metadata"]))
-    assert meta["solver"]["max_depth"] == 5 and meta["antenna"]["pattern"] == "tr38901"
+    # the orders come from the scene's radar block (through the wall and back: 2 T)
+    assert meta["solver"]["max_depth"] == 5 and meta["solver"]["max_num_transmissions"] == 2
+    assert meta["antenna"]["pattern"] == "tr38901"
+    assert np.abs(diff["r"]).max() > 1e-3 * np.abs(scan["r"]).max()
     # options override the scene's radar block
     result = runner.invoke(app, ["radar", str(scene), "--track=-0.1,-0.15,1:0.1,-0.15,1",
                                  "--step", "0.2", "--points", "64", "--pruning", "beam",

@@ -134,7 +134,7 @@ def cir(
         report.warn_all(no_path_warnings(geometry.rx, labels, len(rx_arr)))
         meta = {"scene": loaded.name, "scene_hash": loaded.content_hash,
                 "tx": tx_pos[0].tolist(), "rx": rx_arr.tolist(), "solver": solver.settings(),
-                "pulse": pulse, "window": window, "oversampling": oversampling,
+                "pruning_used": geometry.stats.get("pruning"), "pulse": pulse, "window": window, "oversampling": oversampling,
                 "frequency_flat": frequency_flat, "antenna": ant.describe(),
                 "warnings": ch.warnings}
         try:

@@ -140,8 +140,8 @@ def parse_frequency(text: str | float, option: str = "--frequency") -> float:
     else:
         match = _FREQUENCY.match(str(text))
         if not match:
-            raise RaypathError(f"{option} {text!r}: not a frequency; give hertz (3.5e9) or "
-                               f"an SI suffix (3.5GHz, 900MHz)")
+            raise RaypathError(f"{option} {text!r}: not a positive, finite frequency; give "
+                               f"hertz (3.5e9) or an SI suffix (3.5GHz, 900MHz)")
         value = float(match.group(1)) * _SI[match.group(2).lower()]
     if not (math.isfinite(value) and value > 0):
         raise RaypathError(f"{option} {text!r}: must be a positive, finite frequency [Hz]")
@@ -193,8 +193,10 @@ class Report:
             warn(message)
 
     def warn_all(self, messages) -> None:
+        """Add each of ``messages`` (None entries skipped)."""
         for m in messages or ():
-            self.warn(str(m))
+            if m is not None:
+                self.warn(str(m))
 
     def say(self, text: str) -> None:
         """A line of the human-readable summary (stdout; stderr with ``--json``)."""
@@ -217,15 +219,21 @@ class Report:
 
 
 def out_folder(out: Path) -> Path:
-    """``--out DIR``, created; a RaypathError naming it when it is a file or cannot be made."""
+    """``--out DIR``, checked before any work: a RaypathError naming it when it is a file or
+    cannot be made. The folder itself is made by the first file written into it, so a run
+    that fails on its input leaves nothing behind."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise RaypathError(f"--out {str(out)!r}: is a file; give a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
+    ancestor = out.absolute()
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
         raise RaypathError(f"--out {str(out)!r}: cannot create the folder "
-                           f"({exc.strerror or exc})") from None
+                           f"({str(ancestor)!r} is a file)")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise RaypathError(f"--out {str(out)!r}: cannot create the folder "
+                           f"({str(ancestor)!r} is not writable)")
     return out
 
 

@@ -7,9 +7,9 @@ Example::
 
 Isotropic, vertically polarised antennas unless ``--antenna`` says otherwise; Sionna's
 single-slab surface model by default. ``--out DIR`` writes ``paths.npz`` (every array),
-``paths.json`` (the path list; summarised per receiver past
-:data:`MAX_JSON_PATHS` paths), ``paths.csv`` and ``summary.json``. On a terminal a table
-of paths (type, delay [ns], gain [dB]) is printed; ``--json`` prints the summary.
+``paths.json`` (the path list, shortened past
+:data:`raypath.simulator.io.paths_io.MAX_JSON_PATHS` paths, and a summary per receiver),
+``paths.csv`` and ``summary.json``. On a terminal a table of paths (type, delay [ns], gain [dB]) is printed; ``--json`` prints the summary.
 """
 
 from __future__ import annotations
@@ -25,8 +25,6 @@ from raypath.cli.common import (Report, load_scene_cli, out_console, out_folder,
 from raypath.cli.devices import no_path_warnings, position_warnings, receivers, transmitters
 
 MAX_TABLE_ROWS = 200
-MAX_JSON_PATHS = 20_000
-"""paths.json lists every path up to this many; beyond, per-receiver summaries (npz: all)."""
 
 
 def _print_table(ps, say) -> None:
@@ -79,18 +77,14 @@ def per_receiver_summary(ps, labels: list[str]) -> list[dict]:
 def write_paths_folder(ps, out, report: Report, labels: list[str]) -> None:
     """paths.npz, paths.csv and paths.json (summarised for big runs) into ``out``."""
     from raypath.simulator.io.files import json_bytes, write_atomic
-    from raypath.simulator.io.paths_io import paths_csv_text, pathset_to_json, write_paths_npz
+    from raypath.simulator.io.paths_io import paths_csv_text, summarised_json, write_paths_npz
 
     files = {"npz": out / "paths.npz", "csv": out / "paths.csv", "json": out / "paths.json"}
     write_paths_npz(ps, files["npz"])
     write_atomic(files["csv"], paths_csv_text(ps).encode())
-    doc = pathset_to_json(ps)
-    if ps.num_paths > MAX_JSON_PATHS:
-        doc["paths"] = doc["paths"][:MAX_JSON_PATHS]
-        doc["truncated"] = {"paths_listed": MAX_JSON_PATHS, "paths": ps.num_paths,
-                            "all_in": "paths.npz"}
-        report.warn(f"paths.json lists the first {MAX_JSON_PATHS:,} of {ps.num_paths:,} paths "
-                    f"(paths.npz holds them all)")
+    doc, shortened = summarised_json(ps)
+    if shortened:
+        report.warn(shortened)
     doc["receivers_summary"] = per_receiver_summary(ps, labels)
     write_atomic(files["json"], json_bytes(doc))
     report.files += [str(p) for p in files.values()]

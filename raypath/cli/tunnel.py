@@ -4,12 +4,12 @@ Example::
 
     raypath tunnel tunnel_straight_rect --frequency 9e8 --tx 5,0,1.5 \\
         --rx-line 20,0,1.5:500,0,1.5:49 --max-reflections 30 --rays 100000 \\
-        --polarization V --out out/tunnel
+        --antenna iso:V --out out/tunnel
 
-Writes ``paths.json`` (the deterministic solver's schema), ``axis_power.csv``
-(``distance_m``, ``path_gain_db``), ``cir.csv`` (the paths of one receiver) and
-``tunnel.png`` into ``--out``. The tunnel engine (:mod:`raypath.simulator.tunnel.solver`) launches
-rays on a Hammersley set, captures them with reception spheres, refines every
+Writes ``paths.npz`` and ``paths.json`` (the deterministic solver's schemas; the JSON
+list shortened for big runs), ``axis_power.csv`` (``distance_m``, ``path_gain_db``),
+``cir.csv`` (the paths of one receiver), ``tunnel.png`` and ``summary.json`` into
+``--out``. The tunnel engine (:mod:`raypath.simulator.tunnel.solver`) launches rays on a Hammersley set, captures them with reception spheres, refines every
 candidate to an exact path and merges duplicates; no visibility graph is built.
 """
 
@@ -99,6 +99,7 @@ def tunnel(
 ) -> None:
     """Paths, received power along the axis and the CIR of a tunnel (ray launching with
     exact-path refinement)."""
+    from raypath.simulator.io.paths_io import shortened_note
     from raypath.simulator.io.tunnel_file import load_tunnel
     from raypath.simulator.io.tunnel_io import write_tunnel_results
     from raypath.simulator.tunnel.solver import TunnelSolver
@@ -147,8 +148,9 @@ def tunnel(
     if np.any(counts == 0):
         report.warn(f"{int(np.sum(counts == 0))} of {rxs.shape[0]} receivers got no path "
                     f"(raise --rays or --max-reflections)")
-    for key in ("paths", "axis", "cir", "plot"):
-        report.say(f"wrote {files[key]}")
+    report.warn_all([shortened_note(result.num_paths)])
+    for path in files.values():
+        report.say(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
     report.finish(folder, tunnel=info["name"], frequency_hz=f, polarization=pol,
                   paths=result.num_paths, paths_per_receiver=counts.tolist(),
                   stats={k: v for k, v in st.items() if k != "warnings"})

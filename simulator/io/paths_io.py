@@ -36,11 +36,12 @@ CSV_COLUMNS = ("rx", "interactions", "primitives", "delay_s", "length_m", "a_re"
                "gain_db", "theta_t_rad", "phi_t_rad", "theta_r_rad", "phi_r_rad", "vertices")
 
 
-def path_records(ps: PathSet) -> list[dict]:
-    """One JSON-ready dict per path (the ``paths`` list of the JSON schema)."""
+def path_records(ps: PathSet, limit: int | None = None) -> list[dict]:
+    """One JSON-ready dict per path (the ``paths`` list of the JSON schema), for the first
+    ``limit`` paths (default: all)."""
     gain = ps.gain_db
     out = []
-    for i in range(ps.num_paths):
+    for i in range(ps.num_paths if limit is None else min(limit, ps.num_paths)):
         n = int(ps.num_interactions[i])
         out.append({"rx": int(ps.rx[i]), "interactions": ps.interaction_letters(i),
                     "primitives": [int(p) for p in ps.primitives[i, :n]],
@@ -51,11 +52,36 @@ def path_records(ps: PathSet) -> list[dict]:
     return out
 
 
-def pathset_to_json(ps: PathSet) -> dict:
-    """The JSON document of a path set (schema in the module docstring)."""
+def pathset_to_json(ps: PathSet, limit: int | None = None) -> dict:
+    """The JSON document of a path set (schema in the module docstring), listing the first
+    ``limit`` paths (default: all)."""
     return {"frequency_hz": float(ps.frequency_hz), "tx": ps.transmitters[0].tolist(),
-            "receivers": ps.receivers.tolist(), "paths": path_records(ps),
+            "receivers": ps.receivers.tolist(), "paths": path_records(ps, limit),
             "metadata": json_compatible(ps.metadata)}
+
+
+MAX_JSON_PATHS = 20_000
+"""``paths.json`` of a results folder lists at most this many paths (``paths.npz``: all)."""
+
+
+def summarised_json(ps: PathSet, max_paths: int = MAX_JSON_PATHS) -> tuple[dict, str | None]:
+    """The JSON document of ``ps`` listing at most ``max_paths`` paths, and the warning to
+    give when it lists fewer than all (None otherwise). A shortened document says so in
+    its ``truncated`` entry."""
+    doc = pathset_to_json(ps, max_paths)
+    if ps.num_paths <= max_paths:
+        return doc, None
+    doc["truncated"] = {"paths_listed": max_paths, "paths": ps.num_paths,
+                        "all_in": "paths.npz"}
+    return doc, shortened_note(ps.num_paths, max_paths)
+
+
+def shortened_note(num_paths: int, max_paths: int = MAX_JSON_PATHS) -> str | None:
+    """The warning for a ``paths.json`` of ``num_paths`` paths (None when it lists all)."""
+    if num_paths <= max_paths:
+        return None
+    return (f"paths.json lists the first {max_paths:,} of {num_paths:,} paths "
+            f"(paths.npz holds them all)")
 
 
 def write_paths_json(ps: PathSet, path: str | Path) -> None:

@@ -1,8 +1,9 @@
 """Writers for tunnel results: paths JSON, received power along the axis, CIR, plot, mesh.
 
-- ``paths.json``: the deterministic solver's schema (written by
-  :func:`raypath.simulator.io.paths_io.pathset_to_json` from
-  :meth:`raypath.simulator.tunnel.solver.TunnelPaths.to_pathset`).
+- ``paths.npz`` and ``paths.json``: the deterministic solver's schemas (written by
+  :mod:`raypath.simulator.io.paths_io` from
+  :meth:`raypath.simulator.tunnel.solver.TunnelPaths.to_pathset`; the JSON list is
+  shortened past :data:`~raypath.simulator.io.paths_io.MAX_JSON_PATHS` paths).
 - ``axis_power.csv``: columns ``distance_m`` (arc length along the tunnel axis
   from the transmitter's axial position to the receiver's [m], negative behind
   the transmitter) and ``path_gain_db`` (``10 log10 |sum a|^2`` [dB], ``nan``
@@ -61,16 +62,18 @@ def cir_csv_text(paths, a: np.ndarray, rx_index: int) -> str:
 
 def write_tunnel_results(out_dir: str | Path, paths, frequency_hz: float, polarization: str,
                          cir_rx: int, metadata: dict | None = None) -> dict[str, Path]:
-    """Write paths.json, axis_power.csv, cir.csv and tunnel.png into ``out_dir``."""
-    from raypath.simulator.io.paths_io import pathset_to_json
+    """Write paths.npz (every path), paths.json (the path list, shortened past
+    :data:`~raypath.simulator.io.paths_io.MAX_JSON_PATHS` paths), axis_power.csv, cir.csv
+    and tunnel.png into ``out_dir``; returns the files by kind."""
+    from raypath.simulator.io.paths_io import paths_npz_bytes, summarised_json
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     ps = paths.to_pathset(frequency_hz, polarization, metadata)
-    files = {"paths": out / "paths.json", "axis": out / "axis_power.csv",
-             "cir": out / "cir.csv", "plot": out / "tunnel.png"}
-    write_atomic(files["paths"], (json.dumps(json_compatible(pathset_to_json(ps))) + "\n")
-                 .encode())
+    files = {"npz": out / "paths.npz", "paths": out / "paths.json",
+             "axis": out / "axis_power.csv", "cir": out / "cir.csv", "plot": out / "tunnel.png"}
+    write_atomic(files["npz"], paths_npz_bytes(ps))
+    doc, _ = summarised_json(ps)
+    write_atomic(files["paths"], (json.dumps(json_compatible(doc)) + "\n").encode())
     tot = np.zeros(paths.receivers.shape[0], dtype=np.complex128)
     np.add.at(tot, paths.rx, ps.a * np.exp(-2j * np.pi * frequency_hz * ps.delay_s))
     gain_db = _gain_db(np.abs(tot) ** 2)

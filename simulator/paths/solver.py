@@ -105,8 +105,10 @@ class PathSolver:
         Most interactions in all (Sionna's ``max_depth``); default the sum of both.
     los : bool
         Include the line-of-sight path.
-    pruning : {"beam", "none", "graph"}
-        Candidate generator (:mod:`raypath.simulator.paths.candidates`).
+    pruning : {"beam", "none", "graph", "visible", "auto"}
+        Candidate generator (:mod:`raypath.simulator.paths.pruning`); ``"auto"`` picks
+        one per scene (:func:`~raypath.simulator.paths.pruning.resolve_pruning`). The one
+        used is recorded in the path set's ``metadata["stats"]["pruning"]``.
     surface_model : {"sionna_slab", "multilayer"}
         ``"sionna_slab"`` (default): Sionna RT's single slab, for direct comparison;
         ``"multilayer"``: the exact layer stack.
@@ -147,7 +149,7 @@ class PathSolver:
         self.diffraction_lit_region = bool(diffraction_lit_region)
         self.diffraction_model = check_model(diffraction_model)
         self.los = bool(los)
-        self.generator = get_generator(pruning if pruning != "auto" else "beam")
+        self.generator = get_generator(pruning)
         self.pruning = pruning
         self.surface_model = surface_model
         self.budget_s = budget_s
@@ -190,6 +192,7 @@ class PathSolver:
         if self.max_depth > 0 and len(rx):
             generator = (self.generator.for_scene(scene) if hasattr(self.generator, "for_scene")
                          else self.generator)
+            stats["pruning"] = generator.name        # what "auto" chose
             extra = {"max_num_diffractions": self.max_num_diffractions} if (
                 self.max_num_diffractions) else {}
             groups = generator.generate(geometry, tx, self.max_num_reflections,

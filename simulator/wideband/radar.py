@@ -240,7 +240,8 @@ def acquire(scene, radar: Radar, positions: npt.ArrayLike,
             progress("positions", (k + 1) / len(pos))
     track = np.linalg.norm(pos - pos[0], axis=1)
     meta = {"scene": scene.name, "scene_hash": scene.content_hash,
-            "solver": radar.solver.settings(), "baseline_m": radar.baseline_m,
+            "solver": radar.solver.settings(), "pruning_used": geometry.stats.get("pruning"),
+            "baseline_m": radar.baseline_m,
             "boresight": list(radar.boresight), "antenna": radar.antenna.describe(),
             "pulse": radar.pulse if isinstance(radar.pulse, str) else "samples",
             "window": radar.window_name, "oversampling": radar.oversampling,
