@@ -28,7 +28,6 @@ from raypath.api.workers import WorkerPool
 from raypath.physics.materials import ITU_MATERIALS, ITU_P2040_REVISION
 from raypath.simulator.errors import SceneError
 from raypath.simulator.io.coverage_io import footprint_polygons
-from raypath.simulator.io.paths_io import pathset_to_json
 from raypath.simulator.io.scenes import load_scene, shipped_scenes
 
 
@@ -297,7 +296,7 @@ def _add_job_routes(app: FastAPI, service: Service, v1: list) -> None:
             paths = await run_in_threadpool(job_kinds.compute_paths, request)
         except job_kinds.JobInputError as exc:
             raise ApiError(422, str(exc)) from None
-        return JSONResponse(pathset_to_json(paths))
+        return JSONResponse(job_kinds.paths_result(paths))
 
     @app.post("/v1/optical-ir", dependencies=v1, status_code=202,
               responses={**ERRORS, 429: {"model": ErrorBody}},

@@ -117,6 +117,7 @@ def run_coverage(request: dict[str, Any], out_dir: Path, progress) -> dict[str, 
     from raypath.simulator.io.scenes import load_scene
     from raypath.simulator.io.coverage_io import coverage_npz_bytes, coverage_png_bytes, summary
     from raypath.simulator.io.files import write_atomic
+    from raypath.simulator.scene.checks import device_warnings
 
     t0 = time.perf_counter()
     try:
@@ -138,9 +139,11 @@ def run_coverage(request: dict[str, Any], out_dir: Path, progress) -> dict[str, 
     cmap = solver(scene, request["transmitters"], grid, request["frequency_hz"],
                   progress=lambda f: progress(0.95 * f))
     t2 = time.perf_counter()
+    warnings = device_warnings(scene, request["transmitters"], "transmitter")
     write_atomic(out_dir / "result.npz", coverage_npz_bytes(cmap))
     write_atomic(out_dir / "result.png", coverage_png_bytes(cmap, scene))
-    write_atomic(out_dir / "result.json", json.dumps(summary(cmap), allow_nan=False).encode())
+    write_atomic(out_dir / "result.json", json.dumps(summary(cmap, warnings),
+                                                     allow_nan=False).encode())
     return {"load_s": t1 - t0, "solve_s": t2 - t1, "write_s": time.perf_counter() - t2}
 
 
@@ -177,10 +180,13 @@ def check_paths(req: PathsRequest, settings, bounds_m: list[list[float]], ApiErr
 
 
 def compute_paths(request: dict[str, Any]):
-    """The PathSet of a checked paths request (raises JobInputError on bad geometry)."""
+    """The PathSet of a checked paths request (raises JobInputError on bad geometry); its
+    ``metadata["warnings"]`` also names devices inside buildings and receivers no path
+    reaches."""
     from raypath.simulator.errors import RaypathError
     from raypath.simulator.io.scenes import load_scene
     from raypath.simulator.paths.solver import PathSolver
+    from raypath.simulator.scene.checks import device_warnings, no_path_warnings
 
     try:
         scene = load_scene(request["scene_load"])
@@ -190,20 +196,33 @@ def compute_paths(request: dict[str, Any]):
                             max_num_diffractions=request.get("max_diffractions", 0),
                             diffraction_lit_region=request.get("diffraction_lit_region", True),
                             diffraction_model=request.get("diffraction_model", "luebbers"))
-        return solver(scene, request["tx"], request["receivers"], request["frequency_hz"])
+        paths = solver(scene, request["tx"], request["receivers"], request["frequency_hz"])
     except RaypathError as exc:
         raise JobInputError(str(exc)) from None
+    labels = [f"receivers[{k}]" for k in range(len(request["receivers"]))]
+    paths.metadata["warnings"] = [
+        *device_warnings(scene, [request["tx"]], "transmitter", ["tx"]),
+        *device_warnings(scene, request["receivers"], "receiver", labels),
+        *no_path_warnings(paths.rx, labels, len(labels)), *paths.metadata.get("warnings", [])]
+    return paths
+
+
+def paths_result(paths) -> dict[str, Any]:
+    """The JSON result of a paths request: the path set's document and its ``warnings``."""
+    from raypath.simulator.io.paths_io import pathset_to_json
+
+    return {**pathset_to_json(paths), "warnings": list(paths.metadata.get("warnings", []))}
 
 
 def run_paths(request: dict[str, Any], out_dir: Path, progress) -> dict[str, float]:
     from raypath.simulator.io.files import write_atomic
-    from raypath.simulator.io.paths_io import paths_npz_bytes, pathset_to_json
+    from raypath.simulator.io.paths_io import paths_npz_bytes
 
     t0 = time.perf_counter()
     paths = compute_paths(request)
     t1 = time.perf_counter()
     write_atomic(out_dir / "result.npz", paths_npz_bytes(paths))
-    write_atomic(out_dir / "result.json", json.dumps(pathset_to_json(paths),
+    write_atomic(out_dir / "result.json", json.dumps(paths_result(paths),
                                                      allow_nan=False).encode())
     return {"solve_s": t1 - t0, "write_s": time.perf_counter() - t1}
 
@@ -252,8 +271,9 @@ def run_optical_ir(request: dict[str, Any], out_dir: Path, progress) -> dict[str
     from raypath.simulator.io.scenes import load_scene
     from raypath.simulator.io.files import write_atomic
     from raypath.simulator.io.optical_io import h_npz_bytes, plot_png_bytes, summary
-    from raypath.simulator.optical.setup import (OpticalError, make_grid, parse_receiver,
-                                                 parse_source, prepare, scene_devices)
+    from raypath.simulator.optical.setup import (OpticalError, device_warnings, make_grid,
+                                                 parse_receiver, parse_source, prepare,
+                                                 scene_devices)
     from raypath.simulator.optical.montecarlo import impulse_response
 
     t0 = time.perf_counter()
@@ -277,7 +297,9 @@ def run_optical_ir(request: dict[str, Any], out_dir: Path, progress) -> dict[str
     write_atomic(out_dir / "result.npz", h_npz_bytes(res))
     write_atomic(out_dir / "result.png", plot_png_bytes(res, title=scene.name))
     write_atomic(out_dir / "result.json",
-                 json.dumps(summary(res, {"scene": scene.name}), allow_nan=False).encode())
+                 json.dumps(summary(res, {"scene": scene.name},
+                                    device_warnings(scene, sources, receivers)),
+                            allow_nan=False).encode())
     return {"load_s": t1 - t0, "solve_s": t2 - t1, "write_s": time.perf_counter() - t2}
 
 

@@ -34,6 +34,7 @@ def run_job(data_dir: str, job_id: str) -> None:
     """Entry point of a job process: run the job's kind and record the outcome."""
     _die_with_parent()
     from raypath.api.jobs import RUNNERS, JobInputError
+    from raypath.simulator.errors import RaypathError
 
     store = JobStore(Path(data_dir))
     job = store.get(job_id)
@@ -50,7 +51,7 @@ def run_job(data_dir: str, job_id: str) -> None:
 
     try:
         timings = RUNNERS[job["kind"]](job["request"], store.job_dir(job_id), progress)
-    except JobInputError as exc:
+    except (JobInputError, RaypathError) as exc:    # the request's fault (or its budget)
         store.finish(job_id, "failed", error=str(exc))
         return
     except Exception as exc:  # report, never crash silently

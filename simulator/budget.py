@@ -77,8 +77,9 @@ def check(estimate: Estimate, budget_s: float | None = None) -> Estimate:
     limit = budget_seconds(budget_s)
     if estimate.seconds > limit:
         raise BudgetError(f"estimated {_clock(estimate.seconds)} ({estimate.work}), over the "
-                          f"budget of {_clock(limit)}; raise it with --budget SECONDS or "
-                          f"RAYPATH_BUDGET_S, or lower the orders, cells or samples")
+                          f"budget of {_clock(limit)}; raise it (--budget SECONDS, or "
+                          f"RAYPATH_BUDGET_S where raypath runs) or lower the orders, cells "
+                          f"or samples")
     return estimate
 
 

@@ -20,9 +20,10 @@ from typing import Annotated
 import typer
 
 from raypath.cli import options as opt
-from raypath.cli.common import (Report, load_scene_cli, out_folder, parse_frequency,
+from raypath.cli.common import (Report, check_number, load_scene_cli, out_folder, parse_frequency,
                                 progress_bar, user_errors)
-from raypath.cli.devices import no_path_warnings, position_warnings, receivers, transmitters
+from raypath.cli.devices import receivers, transmitters
+from raypath.simulator.scene.checks import device_warnings, no_path_warnings
 from raypath.cli.paths import make_solver
 from raypath.simulator.errors import RaypathError
 
@@ -106,6 +107,7 @@ def cir(
     with user_errors():
         freqs = parse_band(band, points)
         check_pulse(pulse, window, oversampling)
+        check_number(budget, "--budget", "s", 0.0, low_open=True)
         solver = make_solver(max_reflections, max_transmissions, max_depth, max_diffractions,
                              lit_region, diffraction_model, pruning, surface_model)
         solver.budget_s = budget
@@ -114,8 +116,8 @@ def cir(
         loaded = load_scene_cli(scene)
         tx_pos, tx_label = transmitters(loaded, tx)
         rx_arr, labels = receivers(loaded, rx, rx_file, rx_line, rx_grid)
-        report.warn_all(position_warnings(loaded, tx_pos, tx_label, "transmitter"))
-        report.warn_all(position_warnings(loaded, rx_arr, labels, "receiver"))
+        report.warn_all(device_warnings(loaded, tx_pos, "transmitter", tx_label))
+        report.warn_all(device_warnings(loaded, rx_arr, "receiver", labels))
         with progress_bar(f"paths in {loaded.name}") as bar:
             bar("geometric stage", 0.0)
             geometry = solver.trace(loaded, tx_pos[0], rx_arr)

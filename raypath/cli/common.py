@@ -148,28 +148,52 @@ def parse_frequency(text: str | float, option: str = "--frequency") -> float:
     return value
 
 
-def parse_vector(text: str, option: str, n: int = 3) -> list[float]:
-    """``"1,2,3"`` -> [1.0, 2.0, 3.0] for option ``option``; a RaypathError naming it otherwise."""
+def parse_vector(text: str, option: str, n: int = 3, names: str = "X,Y,Z [m]") -> list[float]:
+    """``"1,2,3"`` -> [1.0, 2.0, 3.0] for option ``option`` (``names``: what the ``n``
+    numbers are, with their unit); a RaypathError naming the option otherwise."""
     parts = [p for p in str(text).replace(" ", "").split(",") if p]
     try:
         values = [float(p) for p in parts]
     except ValueError:
         values = []
     if len(values) != n or not all(math.isfinite(v) for v in values):
-        what = "X,Y,Z in metres" if n == 3 else f"{n} comma-separated numbers"
-        raise RaypathError(f"{option} {text!r}: expected {n} finite numbers ({what})")
+        raise RaypathError(f"{option} {text!r}: expected {n} finite numbers {names}")
     return values
 
 
-def parse_count(text: str, option: str, low: int, high: int) -> int:
-    """An integer in ``[low, high]`` for ``option``, else a RaypathError with the range."""
+def parse_count(text: str, option: str, low: int, high: int, given: str | None = None) -> int:
+    """An integer in ``[low, high]`` for ``option`` (``given``: the whole option value, for
+    the message), else a RaypathError with the range."""
+    shown = repr(given if given is not None else text)
     try:
         n = int(text)
     except ValueError:
-        raise RaypathError(f"{option} {text!r}: N must be an integer") from None
+        raise RaypathError(f"{option} {shown}: N must be an integer, got {text!r}") from None
     if not low <= n <= high:
-        raise RaypathError(f"{option} {text!r}: N must lie in [{low}, {high:,}], got {n}")
+        raise RaypathError(f"{option} {shown}: N must lie in [{low}, {high:,}], got {n}")
     return n
+
+
+def check_number(value: float | None, option: str, unit: str, low: float = -math.inf,
+                 high: float = math.inf, low_open: bool = False) -> float | None:
+    """``value`` when it is finite and in ``[low, high]`` (``(low, high]`` with
+    ``low_open``); a RaypathError naming ``option``, its unit and the range otherwise.
+    None passes (an option not given)."""
+    if value is None:
+        return None
+    inside = math.isfinite(value) and (value > low if low_open else value >= low) \
+        and value <= high
+    if not inside:
+        if math.isfinite(low) and math.isfinite(high):
+            rng = f" in {'(' if low_open else '['}{low:g}, {high:g}]"
+        elif math.isfinite(low):
+            rng = f" {'>' if low_open else '>='} {low:g}"
+        elif math.isfinite(high):
+            rng = f" <= {high:g}"
+        else:
+            rng = ""
+        raise RaypathError(f"{option} {value!r}: must be a finite number{rng} [{unit}]")
+    return value
 
 
 class Report:

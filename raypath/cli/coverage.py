@@ -13,9 +13,10 @@ from typing import Annotated
 import typer
 
 from raypath.cli import options as opt
-from raypath.cli.common import (Report, load_scene_cli, out_folder, parse_frequency,
+from raypath.cli.common import (Report, check_number, load_scene_cli, out_folder, parse_frequency,
                                 parse_vector, progress_bar, user_errors)
-from raypath.cli.devices import position_warnings, transmitters
+from raypath.cli.devices import transmitters
+from raypath.simulator.scene.checks import device_warnings
 
 CELL_AVERAGES = ("points", "adaptive", "area")
 
@@ -56,11 +57,9 @@ def coverage(
         as_json: opt.Json = False,
 ) -> None:
     """Compute a coverage map of SCENE: coverage.npz, coverage.png, summary.json."""
-    import numpy as np
 
     from raypath.simulator.coverage.grid import plane_grid
     from raypath.simulator.coverage.solver import CoverageSolver
-    from raypath.simulator.errors import RaypathError
     from raypath.simulator.io.coverage_io import summary, write_coverage
 
     report = Report("coverage", as_json)
@@ -68,13 +67,15 @@ def coverage(
         f = parse_frequency(frequency)
         opt.check_models(diffraction_model, pruning, surface_model)
         opt.check_choice(cell_average, CELL_AVERAGES, "--cell-average")
-        if not (np.isfinite(height) and abs(height) < 1e6):
-            raise RaypathError(f"--height {height!r}: must be a finite height [m]")
-        box = parse_vector(bounds, "--bounds", 4) if bounds else None
+        check_number(height, "--height", "m", -1e6, 1e6)
+        check_number(cell, "--cell", "m", 0.0, 1e5, low_open=True)
+        check_number(tx_power_dbm, "--tx-power-dbm", "dBm", -200.0, 200.0)
+        check_number(budget, "--budget", "s", 0.0, low_open=True)
+        box = parse_vector(bounds, "--bounds", 4, "XMIN,YMIN,XMAX,YMAX [m]") if bounds else None
         folder = out_folder(out)
         loaded = load_scene_cli(scene)
         txs, names = transmitters(loaded, tx, many=True)
-        report.warn_all(position_warnings(loaded, txs, names, "transmitter"))
+        report.warn_all(device_warnings(loaded, txs, "transmitter", names))
         if box is None:
             lo, hi = loaded.bounds
             box = [lo[0], lo[1], hi[0], hi[1]]
@@ -90,14 +91,11 @@ def coverage(
                                 diffraction_model=diffraction_model, budget_s=budget)
         with progress_bar(f"coverage of {loaded.name}") as bar:
             cmap = solver(loaded, txs, grid, f, progress=lambda x: bar("solving", x))
-        report.warn_all(cmap.metadata.get("warnings", []))
         files = write_coverage(cmap, folder, loaded, transmitter_names=names)
         report.files += [str(p) for p in files.values() if p.name != "summary.json"]
     s = summary(cmap)
+    report.warn_all(s.pop("warnings"))
     gain = s["path_gain_db"]
-    if s["cells_with_signal"] == 0:
-        report.warn("no cell of the map gets a path (transmitter inside a building, or "
-                    "orders too low?)")
     report.say(f"{s['cells']} cells ({grid.shape[1]} x {grid.shape[0]}), "
                f"{s['cells_with_signal']} with signal, {s['masked_cells']} masked, "
                f"{cmap.metadata['seconds']:.2f} s")

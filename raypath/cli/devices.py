@@ -53,7 +53,7 @@ def parse_rx_line(text: str) -> np.ndarray:
         raise RaypathError(f"--rx-line {text!r}: expected X0,Y0,Z0:X1,Y1,Z1:N")
     p0 = np.array(parse_vector(parts[0], "--rx-line"))
     p1 = np.array(parse_vector(parts[1], "--rx-line"))
-    n = parse_count(parts[2], "--rx-line", 1, MAX_RECEIVERS)
+    n = parse_count(parts[2], "--rx-line", 1, MAX_RECEIVERS, text)
     t = np.linspace(0.0, 1.0, n) if n > 1 else np.zeros(1)
     return p0[None, :] + t[:, None] * (p1 - p0)[None, :]
 
@@ -63,12 +63,12 @@ def parse_rx_grid(text: str) -> np.ndarray:
     parts = text.split(":")
     if len(parts) != 3:
         raise RaypathError(f"--rx-grid {text!r}: expected XMIN,YMIN,XMAX,YMAX:NX,NY:Z")
-    x0, y0, x1, y1 = parse_vector(parts[0], "--rx-grid", 4)
+    x0, y0, x1, y1 = parse_vector(parts[0], "--rx-grid", 4, "XMIN,YMIN,XMAX,YMAX [m]")
     counts = parts[1].split(",")
     if len(counts) != 2:
         raise RaypathError(f"--rx-grid {text!r}: expected NX,NY counts")
-    nx = parse_count(counts[0], "--rx-grid", 1, MAX_RECEIVERS)
-    ny = parse_count(counts[1], "--rx-grid", 1, MAX_RECEIVERS)
+    nx = parse_count(counts[0], "--rx-grid", 1, MAX_RECEIVERS, text)
+    ny = parse_count(counts[1], "--rx-grid", 1, MAX_RECEIVERS, text)
     if nx * ny > MAX_RECEIVERS:
         raise RaypathError(f"--rx-grid {text!r}: {nx * ny:,} receivers exceed "
                            f"{MAX_RECEIVERS:,}")
@@ -113,21 +113,3 @@ def receivers(scene, rx: list[str] | None, rx_file: Path | None = None,
         points = [list(d.position) for d in scene.receivers]
         labels = [d.name for d in scene.receivers]
     return np.asarray(points, dtype=np.float64), labels
-
-
-def position_warnings(scene, points, labels, role: str) -> list[str]:
-    """The warnings of :func:`raypath.simulator.scene.checks.device_warnings`."""
-    from raypath.simulator.scene.checks import device_warnings
-
-    return device_warnings(scene, points, role, labels)
-
-
-def no_path_warnings(rx_of_paths, labels: list[str], n_rx: int) -> list[str]:
-    """A warning naming the receivers that got no path."""
-    counts = np.bincount(np.asarray(rx_of_paths, dtype=np.int64), minlength=n_rx)
-    idx = np.flatnonzero(counts == 0)
-    if not len(idx):
-        return []
-    shown = ", ".join(labels[i] for i in idx[:5]) + (f" and {len(idx) - 5} more"
-                                                    if len(idx) > 5 else "")
-    return [f"no path reaches receiver{'s' if len(idx) > 1 else ''} {shown} (zero power)"]

@@ -18,11 +18,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any
 
-import numpy as np
 import typer
 
 from raypath.cli import options as opt
-from raypath.cli.common import Report, load_scene_cli, out_folder, progress_bar, user_errors
+from raypath.cli.common import (Report, check_number, load_scene_cli, out_folder, progress_bar,
+                                user_errors)
 
 
 def _mapping(text: str, what: str) -> dict[str, Any]:
@@ -85,18 +85,22 @@ def ir(scene: opt.SceneArg,
     """Compute the impulse response h(t) per bounce order of SCENE's optical links."""
     import importlib.util
 
-    import numpy as np
 
     from raypath.simulator.io.optical_io import read_pulse, summary, write_ir
     from raypath.simulator.optical.montecarlo import impulse_response
     from raypath.simulator.optical.response import convolve_pulse
-    from raypath.simulator.optical.setup import (OpticalError, make_grid, parse_receiver,
-                                                 parse_source, prepare, scene_devices)
+    from raypath.simulator.optical.setup import (OpticalError, device_warnings, make_grid,
+                                                 parse_receiver, parse_source, prepare,
+                                                 scene_devices)
 
     report = Report("ir", as_json)
     with user_errors():
         if method not in ("emitter", "receiver"):
             raise OpticalError(f"--method {method!r}: use emitter or receiver")
+        check_number(bin_width, "--bin-width", "s", 0.0, 1e-3, low_open=True)
+        check_number(t_max, "--t-max", "s", 0.0, 1.0, low_open=True)
+        check_number(default_reflectance, "--default-reflectance", "1", 0.0, 1.0)
+        check_number(budget, "--budget", "s", 0.0, low_open=True)
         pulse_data = read_pulse(pulse) if pulse is not None else None
         folder = out_folder(out)
         loaded = load_scene_cli(scene)
@@ -106,11 +110,7 @@ def ir(scene: opt.SceneArg,
         if receiver:
             receivers = [parse_receiver(_mapping(r, "--receiver"), k)
                          for k, r in enumerate(receiver)]
-        for role, devices in (("source", sources), ("receiver", receivers)):
-            pts = np.array([d.position for d in devices if getattr(d, "surface", None) is None])
-            names = [d.name for d in devices if getattr(d, "surface", None) is None]
-            if len(pts):
-                report.warn_all(_outside_room(loaded, pts, names, role))
+        report.warn_all(device_warnings(loaded, sources, receivers))
         optical = prepare(loaded, sources, receivers, default_reflectance=default_reflectance)
         grid = make_grid(loaded, sources, receivers, bin_width, bounces, t_max,
                          n_pairs=optical.n_pairs)
@@ -131,35 +131,20 @@ def ir(scene: opt.SceneArg,
                          extra={"scene": loaded.name, "seed": seed, "russian_roulette": roulette})
         report.files += [str(p) for p in files.values() if p.name != "summary.json"]
     s = summary(res, {"scene": loaded.name, "seed": seed, "russian_roulette": roulette})
-    report.warn_all(res.warnings)
+    report.warn_all(s["warnings"])
     report.say(f"{method} side: {res.paths:,} paths, {res.segments:,} segments in "
                f"{res.seconds:.2f} s ({res.segments / max(res.seconds, 1e-9):.3g} "
                f"segments/s)")
     for p in s["pairs"]:
         report.say(f"{p['source']} -> {p['receiver']}: DC gain {p['dc_gain']:.4g} "
-                   f"(+- {p['total_stderr_w']:.2g} W), mean delay "
-                   f"{p['mean_delay_s'] * 1e9:.3f} ns, RMS delay spread "
+                   f"+- {p['dc_gain_stderr']:.2g} (received {p['total_power_w']:.4g} W), "
+                   f"mean delay {p['mean_delay_s'] * 1e9:.3f} ns, RMS delay spread "
                    f"{p['rms_delay_spread_s'] * 1e9:.3f} ns")
         orders = ", ".join(f"{k}: {v:.4g} +- {e:.2g}" for k, (v, e) in enumerate(
             zip(p["power_by_order_w"], p["stderr_by_order_w"])))
         report.say(f"  power by order \\[W] {orders}")
-        if p["dc_gain"] == 0:
-            report.warn(f"{p['source']} -> {p['receiver']}: zero DC gain (the receiver sees "
-                        f"no light: outside the room, facing away, or beyond its field of "
-                        f"view)")
     if png and "png" not in files:
         report.warn("matplotlib is not installed (pip install matplotlib): no h.png")
     report.say("wrote " + ", ".join(str(p) for p in files.values()))
     report.data.update(s)
     report.finish(folder)
-
-
-def _outside_room(scene, points, names, role: str) -> list[str]:
-    """Warnings for optical devices outside the scene's bounding box."""
-    lo, hi = scene.bounds
-    tol = 1e-6 * scene.scale
-    out = np.any((points < lo - tol) | (points > hi + tol), axis=1)
-    if not out.any():
-        return []
-    listed = ", ".join(names[i] for i in np.flatnonzero(out)[:5])
-    return [f"optical {role} {listed} outside the scene's bounds (it gets no light)"]

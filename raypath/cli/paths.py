@@ -20,9 +20,10 @@ import numpy as np
 from rich.table import Table
 
 from raypath.cli import options as opt
-from raypath.cli.common import (Report, load_scene_cli, out_console, out_folder,
+from raypath.cli.common import (Report, check_number, load_scene_cli, out_console, out_folder,
                                 parse_frequency, user_errors)
-from raypath.cli.devices import no_path_warnings, position_warnings, receivers, transmitters
+from raypath.cli.devices import receivers, transmitters
+from raypath.simulator.scene.checks import device_warnings, no_path_warnings
 
 MAX_TABLE_ROWS = 200
 
@@ -121,6 +122,7 @@ def paths(
     report = Report("paths", as_json)
     with user_errors():
         f = parse_frequency(frequency)
+        check_number(budget, "--budget", "s", 0.0, low_open=True)
         solver = make_solver(max_reflections, max_transmissions, max_depth, max_diffractions,
                              lit_region, diffraction_model, pruning, surface_model)
         solver.budget_s = budget
@@ -129,8 +131,8 @@ def paths(
         loaded = load_scene_cli(scene)
         tx_pos, tx_label = transmitters(loaded, tx)
         points, labels = receivers(loaded, rx, rx_file, rx_line, rx_grid)
-        report.warn_all(position_warnings(loaded, tx_pos, tx_label, "transmitter"))
-        report.warn_all(position_warnings(loaded, points, labels, "receiver"))
+        report.warn_all(device_warnings(loaded, tx_pos, "transmitter", tx_label))
+        report.warn_all(device_warnings(loaded, points, "receiver", labels))
         result = solver(loaded, Transmitter(tuple(tx_pos[0]), antenna=ant),
                         Receivers(points, antenna=ant), f)
         report.warn_all(result.metadata.get("warnings", []))

@@ -22,8 +22,8 @@ import typer
 
 from raypath.cli import options as opt
 from raypath.cli.cir import (Oversampling, PulseOption, WindowOption, check_pulse, parse_band)
-from raypath.cli.common import (Report, load_scene_cli, out_folder, parse_vector, progress_bar,
-                                user_errors)
+from raypath.cli.common import (Report, check_number, load_scene_cli, out_folder, parse_vector,
+                                progress_bar, user_errors)
 from raypath.cli.paths import make_solver
 from raypath.simulator.errors import RaypathError
 
@@ -102,6 +102,10 @@ def radar(
              "diffraction_model": diffraction_model}
     with user_errors():
         check_pulse(pulse, window, oversampling)
+        check_number(step, "--step", "m", 0.0, 1e4, low_open=True)
+        check_number(baseline, "--baseline", "m", 0.0, 1e3)
+        check_number(max_delay, "--max-delay", "s", 0.0, 1e-3, low_open=True)
+        check_number(budget, "--budget", "s", 0.0, low_open=True)
         moved = parse_move(move) if move else None
         folder = out_folder(out)
         loaded = load_scene_cli(scene)

@@ -23,8 +23,8 @@ import numpy as np
 import typer
 
 from raypath.cli import options as opt
-from raypath.cli.common import (Report, out_folder, parse_count, parse_frequency, parse_vector,
-                                progress_bar, user_errors)
+from raypath.cli.common import (Report, check_number, out_folder, parse_count, parse_frequency,
+                                parse_vector, progress_bar, user_errors)
 from raypath.cli.devices import parse_rx_line
 from raypath.simulator.errors import RaypathError
 
@@ -45,7 +45,7 @@ def parse_rx_axis(text: str, tun) -> np.ndarray:
         yz = [float(v) for v in parts[3].split(",")] if len(parts) == 4 else None
     except ValueError:
         raise RaypathError(f"--rx-axis {text!r}: expected numbers S0:S1:N[:Y,Z]") from None
-    n = parse_count(parts[2], "--rx-axis", 1, 100_000)
+    n = parse_count(parts[2], "--rx-axis", 1, 100_000, text)
     if not (math.isfinite(s0) and math.isfinite(s1)) or \
             (yz is not None and (len(yz) != 2 or not all(math.isfinite(v) for v in yz))):
         raise RaypathError(f"--rx-axis {text!r}: need finite S0, S1 [m] and Y,Z [m]")
@@ -112,8 +112,9 @@ def tunnel(
         if pattern != "iso" or pol not in ("V", "H"):
             raise RaypathError(f"--antenna {antenna!r}: tunnels use isotropic antennas, "
                                f"iso:V or iso:H")
-        if cone is not None and not (0 < cone <= 180):
-            raise RaypathError(f"--cone {cone:g}: must lie in (0, 180] degrees")
+        check_number(cone, "--cone", "deg", 0.0, 180.0, low_open=True)
+        check_number(min_power_db, "--min-power-db", "dB", high=0.0)
+        check_number(budget, "--budget", "s", 0.0, low_open=True)
         folder = out_folder(out)
         tun, info = load_tunnel(tunnel_file)
         tx_p = _tunnel_transmitter(tx, info)

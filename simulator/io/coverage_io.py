@@ -6,7 +6,7 @@ from __future__ import annotations
 import io
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
@@ -33,9 +33,14 @@ def coverage_npz_bytes(cmap: CoverageMap) -> bytes:
     return buf.getvalue()
 
 
-def summary(cmap: CoverageMap) -> dict:
-    """JSON summary: grid, statistics of the best-server path gain, run metadata
-    (strict JSON: non-finite numbers, such as an absent noise floor, are null)."""
+NO_SIGNAL = ("no cell of the map gets a path (a transmitter inside a building, or orders "
+             "too low?)")
+
+
+def summary(cmap: CoverageMap, warnings: Sequence[str] = ()) -> dict:
+    """JSON summary: grid, statistics of the best-server path gain, run metadata and
+    ``warnings`` (``warnings`` given, the solver's, and :data:`NO_SIGNAL` for an empty
+    map); strict JSON: non-finite numbers, such as an absent noise floor, are null."""
     best = np.max(cmap.path_gain_db, axis=0)
     finite = np.isfinite(best) & ~cmap.mask
     reached = best[finite]
@@ -53,6 +58,8 @@ def summary(cmap: CoverageMap) -> dict:
         "strongest_path_types": {t: int(np.sum(cmap.strongest == k))
                                  for k, t in enumerate(cmap.path_types)},
         "metadata": cmap.metadata,
+        "warnings": [*warnings, *cmap.metadata.get("warnings", []),
+                     *([NO_SIGNAL] if not reached.size else [])],
     }
     return json_compatible(out)
 

@@ -12,7 +12,7 @@ import io
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
@@ -36,6 +36,7 @@ def pair_summary(res: ImpulseResponse, i: int, j: int) -> dict[str, Any]:
         "total_power_w": float(res.power_w[i, j].sum()),
         "total_stderr_w": float(res.total_stderr_w[i, j]),
         "dc_gain": float(res.dc_gain[i, j]),
+        "dc_gain_stderr": float(res.total_stderr_w[i, j] / res.source_power_w[i]),
         "dc_gain_by_order": (res.power_w[i, j] / res.source_power_w[i]).tolist(),
         "mean_delay_s": float(res.mean_delay_s[i, j]),
         "rms_delay_spread_s": float(res.rms_delay_spread_s[i, j]),
@@ -43,13 +44,23 @@ def pair_summary(res: ImpulseResponse, i: int, j: int) -> dict[str, Any]:
     }
 
 
-def summary(res: ImpulseResponse, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+def zero_gain_warnings(pairs: list[dict[str, Any]]) -> list[str]:
+    """A warning for each pair of :func:`pair_summary` that received no light."""
+    return [f"{p['source']} -> {p['receiver']}: zero DC gain (the receiver sees no light: "
+            f"outside the room, facing away, or beyond its field of view)"
+            for p in pairs if p["dc_gain"] == 0]
+
+
+def summary(res: ImpulseResponse, extra: dict[str, Any] | None = None,
+            warnings: Sequence[str] = ()) -> dict[str, Any]:
     """summary.json: the quantities of pair (0, 0) at the top level, every pair in ``pairs``.
 
     Keys: ``power_by_order_w`` and ``stderr_by_order_w`` (lists indexed by bounce
     order, 0 = LOS) [W], ``mean_delay_s``, ``rms_delay_spread_s``, ``paths`` (per
     source for the emitter method, per receiver for the receiver method),
-    ``seconds``, plus totals, DC gains, ``segments`` and ``segments_per_second``.
+    ``seconds``, plus totals, DC gains (dimensionless, with their standard errors),
+    ``segments``, ``segments_per_second`` and ``warnings`` (``warnings`` given, the
+    estimator's, and pairs with zero DC gain).
     """
     pairs = [pair_summary(res, i, j) for i in range(len(res.transmitter_names))
              for j in range(len(res.receiver_names))]
@@ -60,7 +71,7 @@ def summary(res: ImpulseResponse, extra: dict[str, Any] | None = None) -> dict[s
         "seconds": res.seconds, "segments": res.segments,
         "segments_per_second": res.segments / res.seconds if res.seconds > 0 else None,
         "sources": list(res.transmitter_names), "receivers": list(res.receiver_names),
-        "pairs": pairs, "warnings": list(res.warnings),
+        "pairs": pairs, "warnings": [*warnings, *res.warnings, *zero_gain_warnings(pairs)],
         "units": {"h": "1/s per W of source power", "power": "W", "time": "s"},
     })
     if extra:

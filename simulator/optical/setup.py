@@ -221,6 +221,27 @@ class OpticalScene:
         return n
 
 
+def device_warnings(scene: Scene, sources: Sequence[LambertianSource],
+                    receivers: Sequence[Receiver]) -> list[str]:
+    """Warnings for sources and free-standing receivers outside the scene's bounding box
+    (the room): they get, or give, no light."""
+    out = []
+    for role, devices in (("source", sources), ("receiver", receivers)):
+        free = [d for d in devices if getattr(d, "surface", None) is None]
+        if not free:
+            continue
+        pts = np.array([d.position for d in free], dtype=np.float64)
+        lo, hi = scene.bounds
+        tol = 1e-6 * scene.scale
+        outside = np.flatnonzero(np.any((pts < lo - tol) | (pts > hi + tol), axis=1))
+        if len(outside):
+            listed = ", ".join(free[i].name for i in outside[:5])
+            more = f" and {len(outside) - 5} more" if len(outside) > 5 else ""
+            out.append(f"optical {role} {listed}{more} outside the scene's bounds "
+                       f"(no light reaches it)")
+    return out
+
+
 def prepare(scene: Scene, sources: Sequence[LambertianSource], receivers: Sequence[Receiver], *,
             surfaces: dict[str, Any] | None = None,
             default_reflectance: float | None = None) -> OpticalScene:

@@ -79,3 +79,14 @@ def device_warnings(scene, points: npt.ArrayLike, role: str = "receiver",
             out.append(f"{_listed(role, names, pts, idx)} {'is' if len(idx) == 1 else 'are'} "
                        f"{what}")
     return out
+
+
+def no_path_warnings(rx_of_paths, labels: list[str], n_rx: int) -> list[str]:
+    """A warning naming the receivers that got no path."""
+    counts = np.bincount(np.asarray(rx_of_paths, dtype=np.int64), minlength=n_rx)
+    idx = np.flatnonzero(counts == 0)
+    if not len(idx):
+        return []
+    shown = ", ".join(labels[i] for i in idx[:5]) + (f" and {len(idx) - 5} more"
+                                                    if len(idx) > 5 else "")
+    return [f"no path reaches receiver{'s' if len(idx) > 1 else ''} {shown} (zero power)"]
