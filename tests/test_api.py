@@ -77,6 +77,10 @@ def test_upload_yaml_may_not_name_files(client):
     (b"not a mesh", "ply", 422, "cannot read mesh"),
     (b"objects: [{name: a, box: {min: [0,0,0], max: [1,1,1]}, material: kryptonite}]", "yaml",
      422, "unknown material 'kryptonite'"),
+    (b"objects: [{name: a, box: {min: [0,0,0], max: [1,1,1]}, materal: itu_glass}]", "yaml",
+     422, "unknown key 'materal' (did you mean 'material'?)"),
+    (b"objects: [{name: a, box: {min: [0,0,0], max: [1,1,1]}, material: {eps_r: four}}]",
+     "yaml", 422, "eps_r"),
     (b"x", "exe", 422, "unsupported upload format"),
     (b"x" * 300_000, "ply", 413, "RAYPATH_MAX_UPLOAD_BYTES"),
 ])
@@ -243,6 +247,29 @@ def test_paths_small_request_is_synchronous_and_matches_the_solver(client):
     assert len(got["paths"]) == ref.num_paths > 2
     np.testing.assert_allclose([p["delay_s"] for p in got["paths"]], ref.delay_s, rtol=1e-12)
     assert got["paths"][0]["interactions"] == []
+
+
+def test_results_carry_the_warnings_the_cli_gives(client):
+    """A receiver inside a building: the synchronous answer and a job's result name it
+    and say that no path reaches it; a map from a transmitter inside a building warns of
+    both, as ``raypath paths`` and ``raypath coverage`` do."""
+    body = {"scene": "street_canyon", "tx": [-60.0, 0.0, 8.0],
+            "receivers": [[40.0, 2.0, 1.5], [-50.0, 20.0, 1.5]], "frequency_hz": 3.5e9,
+            "max_reflections": 1}
+    got = client.post("/v1/paths", json=body).json()
+    assert any("receivers[1]" in w and "inside a closed object" in w for w in got["warnings"])
+    assert any(w.startswith("no path reaches receiver receivers[1]") for w in got["warnings"])
+    assert {p["rx"] for p in got["paths"]} == {0}
+    r = client.post("/v1/coverage", json={**COVERAGE, "scene": "street_canyon",
+                                          "tx": [-50.0, 20.0, 5.0], "cell_m": 20.0,
+                                          "max_reflections": 1})
+    assert r.status_code == 202, r.text
+    job = _wait(client, r.json()["id"])
+    assert job["state"] == "done", job
+    result = client.get(f"/v1/jobs/{job['id']}/result").json()
+    assert result["cells_with_signal"] == 0
+    assert any("transmitter" in w and "inside a closed object" in w for w in result["warnings"])
+    assert any(w.startswith("no cell of the map gets a path") for w in result["warnings"])
 
 
 def test_paths_large_request_becomes_a_job(client):

@@ -40,7 +40,10 @@ def test_info_file_path(tmp_path):
     scene.write_text("objects: [{name: p, quad: [[0,0,0],[1,0,0],[1,1,0],[0,1,0]]}]\n")
     result = runner.invoke(app, ["info", str(scene), "--json"])
     assert result.exit_code == 0
-    assert json.loads(result.output)["wedges"] == 4
+    summary = json.loads(result.stdout)
+    assert summary["wedges"] == 4
+    assert summary["warnings"] == ["object 'p' names no material: itu_concrete assumed"]
+    assert "itu_concrete assumed" in result.stderr
 
 
 def test_errors_are_one_line_with_status_2(tmp_path):

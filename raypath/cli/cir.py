@@ -113,7 +113,7 @@ def cir(
         solver.budget_s = budget
         ant = antenna_option(antenna, None)
         folder = out_folder(out)
-        loaded = load_scene_cli(scene)
+        loaded = load_scene_cli(scene, report)
         tx_pos, tx_label = transmitters(loaded, tx)
         rx_arr, labels = receivers(loaded, rx, rx_file, rx_line, rx_grid)
         report.warn_all(device_warnings(loaded, tx_pos, "transmitter", tx_label))

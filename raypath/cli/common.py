@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -116,12 +115,16 @@ def progress_bar(description: str) -> Iterator:
         yield update
 
 
-def load_scene_cli(spec: str):
-    """Load a scene for a command, with progress on a long load."""
+def load_scene_cli(spec: str, report: "Report | None" = None):
+    """Load a scene for a command, with progress on a long load; the loader's warnings
+    (an object without a material, ...) go to ``report``."""
     from raypath.simulator.io.scenes import load_scene
 
     with progress_bar(f"loading {spec}") as progress:
-        return load_scene(spec, progress=progress)
+        scene = load_scene(spec, progress=progress)
+    if report is not None:
+        report.warn_all(scene.warnings)
+    return scene
 
 
 _SI = {"": 1.0, "k": 1e3, "m": 1e6, "g": 1e9, "t": 1e12}
@@ -259,7 +262,3 @@ def out_folder(out: Path) -> Path:
         raise RaypathError(f"--out {str(out)!r}: cannot create the folder "
                            f"({str(ancestor)!r} is not writable)")
     return out
-
-
-def dump_json(data: Any) -> str:
-    return json.dumps(data, indent=2, allow_nan=False)

@@ -73,7 +73,7 @@ def coverage(
         check_number(budget, "--budget", "s", 0.0, low_open=True)
         box = parse_vector(bounds, "--bounds", 4, "XMIN,YMIN,XMAX,YMAX [m]") if bounds else None
         folder = out_folder(out)
-        loaded = load_scene_cli(scene)
+        loaded = load_scene_cli(scene, report)
         txs, names = transmitters(loaded, tx, many=True)
         report.warn_all(device_warnings(loaded, txs, "transmitter", names))
         if box is None:

@@ -6,18 +6,19 @@ from rich.markup import escape
 from rich.table import Table
 
 from raypath.cli import options as opt
-from raypath.cli.common import dump_json, load_scene_cli, out_console, user_errors, warn
+from raypath.cli.common import Report, load_scene_cli, out_console, user_errors
 
 
 def info(scene: opt.SceneArg, as_json: opt.Json = False) -> None:
     """Print triangles, faces, wedges, materials, bounds and the content hash of SCENE."""
-    import typer
-
+    report = Report("info", as_json)
     with user_errors():
-        loaded = load_scene_cli(scene)
+        loaded = load_scene_cli(scene, report)
         summary = loaded.summary()
+    report.warn_all(summary.pop("warnings"))
+    report.data.update(summary)
     if as_json:
-        typer.echo(dump_json(summary))
+        report.finish()
         return
     lo, hi = summary["bounds_m"]
     out_console.print(f"[bold]{escape(summary['name'])}[/]  hash {summary['content_hash']}")
@@ -38,5 +39,4 @@ def info(scene: opt.SceneArg, as_json: opt.Json = False) -> None:
     for d in ("transmitters", "receivers"):
         if summary[d]:
             out_console.print(f"{d}: {', '.join(summary[d])}")
-    for w in summary["warnings"]:
-        warn(w)
+    report.finish()

@@ -103,7 +103,7 @@ def ir(scene: opt.SceneArg,
         check_number(budget, "--budget", "s", 0.0, low_open=True)
         pulse_data = read_pulse(pulse) if pulse is not None else None
         folder = out_folder(out)
-        loaded = load_scene_cli(scene)
+        loaded = load_scene_cli(scene, report)
         sources, receivers = scene_devices(loaded)
         if source:
             sources = [parse_source(_mapping(s, "--source"), k) for k, s in enumerate(source)]

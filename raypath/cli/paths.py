@@ -128,7 +128,7 @@ def paths(
         solver.budget_s = budget
         ant = antenna_option(antenna, None)
         folder = out_folder(out) if out is not None else None
-        loaded = load_scene_cli(scene)
+        loaded = load_scene_cli(scene, report)
         tx_pos, tx_label = transmitters(loaded, tx)
         points, labels = receivers(loaded, rx, rx_file, rx_line, rx_grid)
         report.warn_all(device_warnings(loaded, tx_pos, "transmitter", tx_label))

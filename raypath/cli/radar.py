@@ -108,7 +108,7 @@ def radar(
         check_number(budget, "--budget", "s", 0.0, low_open=True)
         moved = parse_move(move) if move else None
         folder = out_folder(out)
-        loaded = load_scene_cli(scene)
+        loaded = load_scene_cli(scene, report)
         block = radar_block(loaded)
         orders = {k: (v if v is not None else block.get(k, opt.DEFAULTS[k]))
                   for k, v in given.items()}

@@ -49,7 +49,7 @@ def visibility(
     with user_errors():
         folder = out_folder(out)
         graph_file = folder / "graph.npz"
-        loaded_scene = load_scene_cli(scene)
+        loaded_scene = load_scene_cli(scene, report)
         options = GraphOptions(exact=ExactOptions(max_cells=max_cells), workers=workers)
         graph, origin = None, "built"
         if oracle_rays:

@@ -16,6 +16,7 @@ from typing import Any, Callable, Literal, Sequence
 import numpy as np
 import numpy.typing as npt
 
+from raypath.physics.keys import unknown_key_message
 from raypath.physics.optics import (SPEED_OF_LIGHT, LambertianSource, OpticsParameterError,
                                     Receiver, SurfaceOptics, lambertian, surface_optics)
 from raypath.simulator.errors import RaypathError
@@ -109,14 +110,18 @@ def make_grid(scene: Scene, sources: Sequence[LambertianSource], receivers: Sequ
     return TimeGrid(float(bin_width_s), n_bins)
 
 
+SOURCE_KEYS = ("name", "position", "direction", "lambertian_order", "power_w")
+RECEIVER_KEYS = ("name", "position", "normal", "area_m2", "fov_deg", "filter_gain",
+                 "concentrator", "concentrator_index", "surface")
+
+
 def parse_source(spec: dict[str, Any], index: int = 0) -> LambertianSource:
     """A source from a mapping as in a scene's ``optical.sources`` list."""
     if not isinstance(spec, dict):
         raise OpticalError(f"optical source #{index} must be a mapping, got {spec!r}")
-    known = {"name", "position", "direction", "lambertian_order", "power_w"}
-    extra = sorted(set(spec) - known)
-    if extra:
-        raise OpticalError(f"optical source #{index}: unknown key(s) {extra}; known: {sorted(known)}")
+    message = unknown_key_message(spec, SOURCE_KEYS, f"optical source #{index}")
+    if message:
+        raise OpticalError(message)
     try:
         return LambertianSource(name=str(spec.get("name", f"source{index}")),
                                 position=spec.get("position"),
@@ -131,12 +136,9 @@ def parse_receiver(spec: dict[str, Any], index: int = 0) -> Receiver:
     """A receiver from a mapping as in a scene's ``optical.receivers`` list."""
     if not isinstance(spec, dict):
         raise OpticalError(f"optical receiver #{index} must be a mapping, got {spec!r}")
-    known = {"name", "position", "normal", "area_m2", "fov_deg", "filter_gain", "concentrator",
-             "concentrator_index", "surface"}
-    extra = sorted(set(spec) - known)
-    if extra:
-        raise OpticalError(f"optical receiver #{index}: unknown key(s) {extra}; known: "
-                           f"{sorted(known)}")
+    message = unknown_key_message(spec, RECEIVER_KEYS, f"optical receiver #{index}")
+    if message:
+        raise OpticalError(message)
     if spec.get("surface") is None and spec.get("position") is None:
         raise OpticalError(f"optical receiver #{index}: give a position (or a surface)")
     try:
