@@ -24,12 +24,15 @@ DEFAULT_BUDGET_S = 3600.0
 
 RATES = {
     "pair": 4e7,
+    "interaction": 5e5,
     "area_candidate": 5e3,
     "optical_segment": 1.5e5,
     "tunnel_segment": 2e5,
 }
 """Measured throughputs [1/s]: (candidate, receiver) pairs through the image method's
-screen and validation; candidates of an exact area map (lit regions, street canyon at
+screen and validation (many receivers); candidate interactions (a candidate of depth d
+counts d) through tree expansion, images and the screen's per-candidate work (what
+limits a run to a few receivers: office, 3 receivers, depths 5-7); candidates of an exact area map (lit regions, street canyon at
 2 m cells); ray segments of the optical estimators (continuation and next-event rays);
 launched-ray segments of the tunnel engine."""
 
@@ -72,10 +75,11 @@ def _clock(seconds: float) -> str:
     return f"{seconds / 86400:.3g} days"
 
 
-def check(estimate: Estimate, budget_s: float | None = None) -> Estimate:
-    """``estimate`` when within the budget; a BudgetError with the estimate otherwise."""
+def check(estimate: Estimate, budget_s: float | None = None, factor: float = 1.0) -> Estimate:
+    """``estimate`` when within ``factor`` times the budget; a BudgetError with the
+    estimate otherwise (a factor above 1 for estimates extrapolated far ahead)."""
     limit = budget_seconds(budget_s)
-    if estimate.seconds > limit:
+    if estimate.seconds > factor * limit:
         raise BudgetError(f"estimated {_clock(estimate.seconds)} ({estimate.work}), over the "
                           f"budget of {_clock(limit)}; raise it (--budget SECONDS, or "
                           f"RAYPATH_BUDGET_S where raypath runs) or lower the orders, cells "
@@ -83,18 +87,33 @@ def check(estimate: Estimate, budget_s: float | None = None) -> Estimate:
     return estimate
 
 
-def pairs(candidates: int, receivers: int, samples: int = 1) -> Estimate:
-    """(candidate, receiver) pairs of the image method (``samples`` points per receiver)."""
+def pairs(candidates: float, receivers: int, samples: int = 1,
+          interactions: float | None = None) -> Estimate:
+    """(candidate, receiver) pairs of the image method (``samples`` points per receiver)
+    and the candidates' own work (``interactions``: the sum of their depths, default
+    ``candidates``)."""
     n = float(candidates) * float(receivers) * samples
-    return Estimate(n / RATES["pair"], f"{candidates:,} candidate sequences x "
-                                       f"{receivers * samples:,} receiver points")
+    per_candidate = float(candidates if interactions is None else interactions)
+    return Estimate(n / RATES["pair"] + per_candidate / RATES["interaction"],
+                    f"{_count(candidates)} candidate sequences x "
+                    f"{receivers * samples:,} receiver points")
+
+
+def tree_pairs(level_sizes: list, receivers: int, samples: int = 1) -> Estimate:
+    """:func:`pairs` for a candidate tree of these level sizes (index 0: length 1)."""
+    return pairs(sum(level_sizes), receivers, samples,
+                 sum((k + 1) * n for k, n in enumerate(level_sizes)))
+
+
+def _count(n: float) -> str:
+    return f"{int(n):,}" if n < 1e15 else f"{n:.2g}"
 
 
 def area_cells(candidates: int, cells: int) -> Estimate:
     """An exact area-averaged map: lit regions per candidate, scaled by the cell count
     relative to the measured map (5,734 cells)."""
     n = float(candidates) * max(1.0, cells / 5734.0) ** 0.5
-    return Estimate(n / RATES["area_candidate"], f"{candidates:,} candidate sequences over "
+    return Estimate(n / RATES["area_candidate"], f"{_count(candidates)} candidate sequences over "
                                                  f"{cells:,} cells (lit regions)")
 
 

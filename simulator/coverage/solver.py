@@ -190,16 +190,19 @@ class CoverageSolver:
                 "coherent": self.coherent, "tile_size": self.tile_size,
                 "tx_power_dbm": self.tx_power_dbm, "noise_dbm": self.noise_dbm}
 
-    def estimate(self, candidates: int, grid: Grid, n_tx: int = 1) -> budget.Estimate:
+    def estimate(self, candidates: int | list, grid: Grid, n_tx: int = 1) -> budget.Estimate:
         """The estimated time of a map of ``n_tx`` transmitters with ``candidates``
-        candidate sequences each (:mod:`raypath.simulator.budget`)."""
+        candidate sequences each, or that many per sequence length (a list, index 0:
+        length 1) (:mod:`raypath.simulator.budget`)."""
+        sizes = [float(c) for c in candidates] if isinstance(candidates, (list, tuple)) \
+            else [float(candidates)]
         if self.cell_average == "area":
-            one = budget.area_cells(candidates, grid.num_cells)
+            one = budget.area_cells(sum(sizes), grid.num_cells)
         elif self.cell_average == "adaptive":
             ny, nx = grid.shape if len(grid.shape) == 2 else (grid.num_cells, 1)
-            one = budget.pairs(candidates, (ny + 1) * (nx + 1))
+            one = budget.tree_pairs(sizes, (ny + 1) * (nx + 1))
         else:
-            one = budget.pairs(candidates, grid.num_cells, self.sub_samples ** 2)
+            one = budget.tree_pairs(sizes, grid.num_cells, self.sub_samples ** 2)
         return budget.Estimate(one.seconds * n_tx, f"{n_tx} transmitter(s): {one.work}")
 
     def __call__(self, scene, transmitters: npt.ArrayLike, grid: Grid | npt.ArrayLike,
@@ -248,9 +251,12 @@ class CoverageSolver:
         candidates = []
         for t, tx in enumerate(txs):
             t1 = time.perf_counter()
-            tree = path_tree(scene, tx, self.paths, pruning)
+            def cost_check(level_sizes: list, factor: float) -> None:
+                budget.check(self.estimate(level_sizes, grid, n_tx), self.budget_s, factor)
+
+            tree = path_tree(scene, tx, self.paths, pruning, cost_check)
             candidates.append(tree.num_candidates)
-            budget.check(self.estimate(sum(tree.num_candidates), grid, n_tx), self.budget_s)
+            cost_check(tree.level_sizes, 1.0)
             t2 = time.perf_counter()
             timings["tree_s"] += t2 - t1
             SHARED.update(scene=scene, tree=tree, tx=tx, los=self.paths.los, frequency_hz=f,

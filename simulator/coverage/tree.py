@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from raypath.simulator.paths import diffraction
-from raypath.simulator.paths.candidates import FaceGeometry, candidate_images
+from raypath.simulator.paths.candidates import CostCheck, FaceGeometry, candidate_images
 from raypath.simulator.paths.pruning import get_generator
 from raypath.simulator.paths.solver import PathSolver
 
@@ -58,9 +58,20 @@ class PathTree:
     def num_candidates(self) -> list[int]:
         return [len(g[0]) for g in self.groups]
 
+    @property
+    def level_sizes(self) -> list[float]:
+        """Candidates per sequence length (index 0: length 1), for cost estimates."""
+        sizes = [0.0] * max((g[0].shape[1] for g in self.groups), default=0)
+        for g in self.groups:
+            sizes[g[0].shape[1] - 1] += len(g[0])
+        return sizes
 
-def path_tree(scene, transmitter: npt.ArrayLike, solver: PathSolver, pruning: str) -> PathTree:
-    """The candidate tree of ``transmitter`` (3,) [m] (from the in-memory cache when present)."""
+
+def path_tree(scene, transmitter: npt.ArrayLike, solver: PathSolver, pruning: str,
+              cost_check: CostCheck | None = None) -> PathTree:
+    """The candidate tree of ``transmitter`` (3,) [m] (from the in-memory cache when
+    present); ``cost_check`` is the generator's budget check (see
+    :meth:`raypath.simulator.paths.candidates.BruteForce.generate`)."""
     tx = np.asarray(transmitter, dtype=np.float64).reshape(3)
     key = (scene.content_hash, tuple(tx.tolist()), solver.max_num_reflections,
            solver.max_num_transmissions, solver.max_num_diffractions, solver.max_depth, pruning)
@@ -77,7 +88,8 @@ def path_tree(scene, transmitter: npt.ArrayLike, solver: PathSolver, pruning: st
         extra = ({"max_num_diffractions": solver.max_num_diffractions}
                  if solver.max_num_diffractions else {})
         for g in gen.generate(geometry, tx, solver.max_num_reflections,
-                              solver.max_num_transmissions, solver.max_depth, **extra):
+                              solver.max_num_transmissions, solver.max_depth,
+                              cost_check=cost_check, **extra):
             g, d = diffraction.split_group(g)
             if len(g):
                 groups.append((g.faces, g.types, candidate_images(geometry, tx, g.faces, g.types)))

@@ -31,10 +31,11 @@ which keeps the test conservative and cheap.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -55,15 +56,31 @@ MAX_CANDIDATES = int(os.environ.get("RAYPATH_MAX_CANDIDATES", 50_000_000))
 100 bytes each at depth 3 (set with the RAYPATH_MAX_CANDIDATES environment variable)."""
 EXPANSION_CHUNK = 1 << 22
 """(parent, node) pairs expanded at a time: the tree's memory follows the kept children."""
+EARLY_REFUSAL = 100.0
+"""Refuse at once when the tree, grown to the last depth at its present growth per level,
+would exceed the limit this many times over (a runaway such as 50 reflections); nearer
+the limit, each depth is checked before it is built, so no legitimate run is refused
+on an extrapolation (beam pruning slows the growth with depth)."""
+
+
+CostCheck = Callable[[list, float], None]
+"""``check(level_sizes, factor)``: raise when the tree with these level sizes (index 0
+length 1, projected levels included) would cost more than ``factor`` times the budget."""
 
 
 class TreeTooLarge(RaypathError):
     """The candidate tree would exceed its limit (raised before it is built, or as it is)."""
 
-    def __init__(self, depth: int, built: int, projected: float | None, limit: int) -> None:
+    def __init__(self, depth: int, built: int, projected: float | None, limit: int,
+                 last_depth: int | None = None, growth: float | None = None) -> None:
         self.depth, self.built, self.projected, self.limit = depth, built, projected, limit
-        grow = (f": depth {depth} alone would add about {projected:.3g} more" if projected
-                else f" while building depth {depth}")
+        if last_depth is not None:
+            grow = (f": growing x{growth:.3g} per level, depths {depth}-{last_depth} would add "
+                    f"about {projected:.2g} more")
+        elif projected:
+            grow = f": depth {depth} alone would add about {projected:.3g} more"
+        else:
+            grow = f" while building depth {depth}"
         super().__init__(f"the path tree would exceed {limit:,} candidate sequences ({built:,} "
                          f"up to depth {depth - 1}{grow}); lower the interaction orders "
                          f"(--max-reflections, --max-transmissions, --max-depth) or raise "
@@ -308,8 +325,17 @@ class _TreeExpansion:
 
     def generate(self, geometry: FaceGeometry, source: FloatArray, max_num_reflections: int,
                  max_num_transmissions: int, max_depth: int,
-                 max_num_diffractions: int = 0, max_candidates: int | None = None
-                 ) -> list[CandidateGroup]:
+                 max_num_diffractions: int = 0, max_candidates: int | None = None,
+                 cost_check: CostCheck | None = None) -> list[CandidateGroup]:
+        """Candidate groups of lengths 1 .. max_depth (index 0 holds length 1).
+
+        Before each depth is built, the tree's size is projected from its growth per
+        level: over ``max_candidates`` (default :data:`MAX_CANDIDATES`) for the next
+        depth, or :data:`EARLY_REFUSAL` times over it for the last, raises
+        :class:`TreeTooLarge`; ``cost_check`` (the solver's time budget) is called with
+        the level sizes and the next one projected (factor 1), then with every level
+        up to ``max_depth`` projected (factor :data:`EARLY_REFUSAL`).
+        """
         n_faces = len(geometry)
         n_wedges = geometry.num_wedges if max_num_diffractions > 0 else 0
         n_nodes = n_faces + n_wedges
@@ -334,6 +360,14 @@ class _TreeExpansion:
                 growth = len(faces) / len(groups[-2].faces)
                 if total + len(faces) * growth > max_candidates:
                     raise TreeTooLarge(depth + 1, total, len(faces) * growth, max_candidates)
+                ahead = projected_levels(len(faces), growth, max_depth - depth)
+                if total + sum(ahead) > EARLY_REFUSAL * max_candidates:
+                    raise TreeTooLarge(depth + 1, total, sum(ahead), max_candidates, max_depth,
+                                       growth)
+                if cost_check is not None:
+                    sizes = [float(len(g)) for g in groups]
+                    cost_check(sizes + ahead[:1], 1.0)
+                    cost_check(sizes + ahead, EARLY_REFUSAL)
             level = [[] for _ in range(7)]
             per = max(1, EXPANSION_CHUNK // max(n_nodes, 1))
             for p0 in range(0, len(faces), per):
@@ -494,6 +528,18 @@ class BeamPruned(_TreeExpansion):
             out |= np.all(proj.reshape(len(a), n_faces, m_v) < -tol * norm[:, e, None, None],
                           axis=2) & (norm[:, e, None] > 0)
         return out
+
+
+def projected_levels(last_level: int, growth: float, levels: int) -> list[float]:
+    """Candidates of each of the next ``levels`` depths when each has ``growth`` times
+    the previous (``last_level`` in the last one built); capped at 1e300."""
+    out, size = [], float(last_level)
+    log_size = math.log10(max(size, 1.0))
+    for _ in range(max(levels, 0)):
+        log_size += math.log10(growth) if growth > 0 else -math.inf
+        size = 1e300 if log_size > 300 else size * growth
+        out.append(size)
+    return out
 
 
 def _join(parts: list) -> np.ndarray:

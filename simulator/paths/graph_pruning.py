@@ -63,12 +63,12 @@ class GraphPruned(BeamPruned):
 
     def generate(self, geometry: FaceGeometry, source: FloatArray, max_num_reflections: int,
                  max_num_transmissions: int, max_depth: int,
-                 max_num_diffractions: int = 0) -> list[CandidateGroup]:
+                 max_num_diffractions: int = 0, **limits) -> list[CandidateGroup]:
         seen = visible_from_point(self._vis, np.asarray(source, dtype=np.float64),
                                   wedges=max_num_diffractions > 0)
         self._first = seen.nodes        # faces and wedges (graph node ids)
         return super().generate(geometry, source, max_num_reflections, max_num_transmissions,
-                                max_depth, max_num_diffractions)
+                                max_depth, max_num_diffractions, **limits)
 
     def keep(self, geometry: FaceGeometry, last_face, images, parent, child) -> npt.NDArray[np.bool_]:
         """Which (parent, child) rows to expand (``last_face``, ``images`` are per parent)."""

@@ -38,6 +38,12 @@ BEAM_CHUNK = 1 << 21
 """(candidate, receiver tile) pairs tested per batch by the beam screen; bounds memory."""
 PAIR_LIMIT = 1 << 22
 """Candidates per batch are also limited to PAIR_LIMIT / receivers (bounds expanded pairs)."""
+IMAGE_CHUNK = 1 << 20
+"""Candidates whose image sources are held at once ((C, j + 1, 3) floats: a group of
+16 million depth-8 candidates would take 3.5 GB)."""
+CANDIDATE_CHUNK = 1 << 17
+"""And to this many (the screen's per-candidate arrays grow with the depth: with a few
+receivers, PAIR_LIMIT alone let a batch of depth-8 candidates take gigabytes)."""
 BEAM_SLACK = 1e-7
 """Slack of the beam filter (fraction of the scene size): it only removes clear misses."""
 SIDE_TOLERANCE = 1e-9
@@ -46,11 +52,19 @@ SIDE_TOLERANCE = 1e-9
 
 def solve_group(geometry: FaceGeometry, caster, tx: FloatArray, rx: FloatArray,
                  group: CandidateGroup, stats: dict, tiles: ReceiverTiles | None = None):
-    """Image method for one group of equal-length candidates over all receivers."""
+    """Image method for one group of equal-length candidates over all receivers (the
+    image sources made :data:`IMAGE_CHUNK` candidates at a time)."""
     faces, types = group.faces, group.types
     j = faces.shape[1]
-    cidx, ridx, pts = solve_candidates(geometry, caster, tx, rx, faces, types,
-                                       candidate_images(geometry, tx, faces, types), stats, tiles)
+    found = []
+    for c0 in range(0, len(faces), IMAGE_CHUNK):
+        sub = slice(c0, c0 + IMAGE_CHUNK)
+        c, r, p = solve_candidates(geometry, caster, tx, rx, faces[sub], types[sub],
+                                   candidate_images(geometry, tx, faces[sub], types[sub]),
+                                   stats, tiles)
+        found.append((c + c0, r, p))
+    cidx, ridx, pts = (np.concatenate([f[k] for f in found]) for k in range(3)) if found \
+        else (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, j, 3)))
     if not len(cidx):
         return (np.zeros(0, np.int64), np.zeros((0, j), np.int64), np.zeros((0, j), np.uint8),
                 np.zeros((0, j, 3)))
@@ -80,7 +94,8 @@ def solve_candidates(geometry: FaceGeometry, caster, tx: FloatArray, rx: FloatAr
     n_c, j = faces.shape
     n_rx = len(rx)
     tiles = receiver_tiles(rx) if tiles is None else tiles
-    per_chunk = int(max(1, min(BEAM_CHUNK // len(tiles.counts), PAIR_LIMIT // max(n_rx, 1))))
+    per_chunk = int(max(1, min(BEAM_CHUNK // len(tiles.counts), PAIR_LIMIT // max(n_rx, 1),
+                               CANDIDATE_CHUNK)))
     found = []
     for c0 in range(0, n_c, per_chunk):
         c1 = min(n_c, c0 + per_chunk)

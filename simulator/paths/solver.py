@@ -195,9 +195,14 @@ class PathSolver:
             stats["pruning"] = generator.name        # what "auto" chose
             extra = {"max_num_diffractions": self.max_num_diffractions} if (
                 self.max_num_diffractions) else {}
+
+            def cost_check(level_sizes: list, factor: float) -> None:
+                budget.check(budget.tree_pairs(level_sizes, len(rx)), self.budget_s, factor)
+
             groups = generator.generate(geometry, tx, self.max_num_reflections,
-                                        self.max_num_transmissions, self.max_depth, **extra)
-            budget.check(budget.pairs(sum(len(g) for g in groups), len(rx)), self.budget_s)
+                                        self.max_num_transmissions, self.max_depth,
+                                        cost_check=cost_check, **extra)
+            cost_check([float(len(g)) for g in groups], 1.0)
             for group in groups:
                 stats["candidates"].append(len(group))
                 group, diffracted = diffraction.split_group(group)
