@@ -131,7 +131,8 @@ def test_non_manifold_edge_is_handled():
     t = np.array([[0, 2, 1], [0, 1, 3], [0, 1, 4]])
     s = scene_of((v, t))
     assert s.stats["non_manifold_edges"] == 1
-    assert any("non-manifold" in w for w in s.warnings)
+    # handled, so a fact of the scene (stats), not a warning on every run
+    assert not any("non-manifold" in w for w in s.warnings)
     # sectors around the shared edge: 90, 90 and 180 degrees: none wider than pi
     shared = np.isclose(s.wedges.start[:, :2], 0).all(1) & np.isclose(s.wedges.end[:, :2], 0).all(1)
     assert not shared.any()

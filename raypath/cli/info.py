@@ -24,6 +24,9 @@ def info(scene: opt.SceneArg, as_json: opt.Json = False) -> None:
     out_console.print(f"[bold]{escape(summary['name'])}[/]  hash {summary['content_hash']}")
     out_console.print(f"triangles {summary['triangles']}  faces {summary['faces']}  "
                       f"wedges {summary['wedges']}  objects {summary['objects']}")
+    if summary["stats"].get("non_manifold_edges"):
+        out_console.print(f"non-manifold edges {summary['stats']['non_manifold_edges']} "
+                          f"(wedges pair angularly adjacent triangles)")
     if summary["wedge_n_histogram"]:
         hist = ", ".join(f"n={k}: {v}" for k, v in summary["wedge_n_histogram"].items())
         out_console.print(f"wedge exterior angles (n*pi): {hist}")

@@ -281,8 +281,7 @@ def build_scene(name: str, objects: Sequence[MeshObject], *,
     triangles, n_flipped, closed = orient_consistently(triangles, vertices, topology,
                                                       inward=tri_inward)
     n_nonmanifold = sum(1 for t in topology.edge_triangles if len(t) > 2)
-    notes = list(warnings) + _cleaning_notes(n_degenerate, n_duplicate, n_flipped,
-                                             n_nonmanifold)
+    notes = list(warnings) + _cleaning_notes(n_degenerate, n_duplicate, n_flipped)
     scene = Scene(
         name=name, vertices=vertices, triangles=triangles, triangle_material=tri_mat,
         triangle_object=tri_obj, source_triangle=source.astype(np.int64),
@@ -367,9 +366,9 @@ def _check_extent(name: str, used_vertices: FloatArray, limits: SceneLimits) -> 
                          f"{limits.min_extent_m:.3g} m (SceneLimits.min_extent_m)")
 
 
-def _cleaning_notes(n_degenerate: int, n_duplicate: int, n_flipped: int,
-                    n_nonmanifold: int) -> list[str]:
-    """The scene warnings of the cleaning steps."""
+def _cleaning_notes(n_degenerate: int, n_duplicate: int, n_flipped: int) -> list[str]:
+    """The scene warnings of the cleaning steps (non-manifold edges are handled, by
+    pairing angularly adjacent triangles into wedges, and only counted in ``stats``)."""
     notes = []
     if n_degenerate:
         notes.append(f"removed {n_degenerate} zero-area triangle(s)")
@@ -378,7 +377,4 @@ def _cleaning_notes(n_degenerate: int, n_duplicate: int, n_flipped: int,
     if n_flipped:
         notes.append(f"flipped {n_flipped} triangle(s) to make windings consistent "
                      f"(closed bodies face outward, closed rooms inward)")
-    if n_nonmanifold:
-        notes.append(f"{n_nonmanifold} non-manifold edge(s) (3 or more triangles); "
-                     f"wedges are formed between angularly adjacent triangles")
     return notes
