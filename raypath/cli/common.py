@@ -31,7 +31,8 @@ from raypath.physics.materials import MaterialParameterError, UnknownMaterialErr
 from raypath.simulator.errors import RaypathError
 
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
-out_console = Console(highlight=False)
+out_console = Console(highlight=False, soft_wrap=True)
+"""Both soft-wrap: a line piped into a file or ``grep`` is never cut at 80 columns."""
 
 USER_ERRORS = (RaypathError, UnknownMaterialError, MaterialParameterError)
 
@@ -94,12 +95,31 @@ class _ProgressLog:
               f"(elapsed {_clock(elapsed)}{left})", file=sys.stderr, flush=True)
 
 
+PROGRESS_S = 10.0
+"""Seconds between progress lines off a terminal (``RAYPATH_PROGRESS_S``)."""
+
+
+def progress_interval() -> float:
+    """``RAYPATH_PROGRESS_S`` [s] (>= 0), else :data:`PROGRESS_S`; a RaypathError when it
+    is not a number."""
+    text = os.environ.get("RAYPATH_PROGRESS_S")
+    if text is None:
+        return PROGRESS_S
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise RaypathError(f"RAYPATH_PROGRESS_S={text!r}: must be a number of seconds >= 0")
+    return value
+
+
 @contextmanager
 def progress_bar(description: str) -> Iterator:
     """A progress callback ``(stage, fraction)``: a rich bar with elapsed time and ETA on
     a terminal, rate-limited ``progress:`` lines on stderr otherwise."""
     if not err_console.is_terminal:
-        yield _ProgressLog(description, float(os.environ.get("RAYPATH_PROGRESS_S", "10")))
+        yield _ProgressLog(description, progress_interval())
         return
     from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
                                TimeRemainingColumn)
