@@ -295,7 +295,7 @@ def run_optical_ir(request: dict[str, Any], out_dir: Path, progress) -> dict[str
                            seed=request["seed"], progress=lambda f, _err: progress(0.95 * f))
     t2 = time.perf_counter()
     write_atomic(out_dir / "result.npz", h_npz_bytes(res))
-    write_atomic(out_dir / "result.png", plot_png_bytes(res, title=scene.name))
+    write_atomic(out_dir / "result.png", plot_png_bytes(res, scene=scene.name))
     write_atomic(out_dir / "result.json",
                  json.dumps(summary(res, {"scene": scene.name},
                                     device_warnings(scene, sources, receivers)),

@@ -144,6 +144,8 @@ class TablePattern:
     phi_rad: FloatArray
     c_theta: ComplexArray
     c_phi: ComplexArray
+    name: str = "table"
+    """Where the table came from (a file name), for titles and metadata."""
 
     def __post_init__(self) -> None:
         th, ph = np.asarray(self.theta_rad, float), np.asarray(self.phi_rad, float)
@@ -226,8 +228,14 @@ class Antenna:
 
     def describe(self) -> dict:
         if isinstance(self.pattern, TablePattern):
-            return {"pattern": "table"}
+            return {"pattern": "table", "table": self.pattern.name}
         return {"pattern": self.pattern, "polarization": self.polarization}
+
+    def label(self) -> str:
+        """A short name for titles: ``tr38901 V``, ``iso V``, ``table radar_horn.csv``."""
+        if isinstance(self.pattern, TablePattern):
+            return f"table {self.pattern.name}"
+        return f"{self.pattern} {self.polarization}"
 
 
 def rotation_matrix(orientation_rad: npt.ArrayLike) -> FloatArray:

@@ -23,9 +23,9 @@ from raypath.cli import options as opt
 from raypath.cli.common import (Report, check_number, load_scene_cli, out_folder, parse_frequency,
                                 progress_bar, user_errors)
 from raypath.cli.devices import receivers, transmitters
-from raypath.simulator.scene.checks import device_warnings, no_path_warnings
 from raypath.cli.paths import make_solver
 from raypath.simulator.errors import RaypathError
+from raypath.simulator.scene.checks import device_warnings, no_path_warnings
 
 Band = Annotated[str, typer.Option(
     "--band", metavar="FMIN:FMAX", help="Band [Hz], e.g. 1e9:6e9 or 1GHz:6GHz.")]
@@ -99,6 +99,7 @@ def cir(
     import numpy as np
 
     from raypath.cli.antennas import antenna_option
+    from raypath.simulator.io import figures
     from raypath.simulator.io.wideband_io import write_cir
     from raypath.simulator.scene.devices import Receivers, Transmitter
     from raypath.simulator.wideband import channel as wideband
@@ -140,7 +141,10 @@ def cir(
                 "frequency_flat": frequency_flat, "antenna": ant.describe(),
                 "warnings": ch.warnings}
         try:
-            files = write_cir(ch, t_s, r, folder, meta, title=_title(loaded.name, solver, freqs))
+            title = (f"{loaded.name}: {tx_label[0]} -> {len(labels)} receiver(s), "
+                     f"{figures.band_text(freqs[0], freqs[-1])}, "
+                     f"{figures.orders_text(solver.settings())}, {ant.label()} antennas")
+            files = write_cir(ch, t_s, r, folder, meta, title=title, labels=labels)
         except OSError as exc:
             raise RaypathError(f"--out {str(out)!r}: cannot write ({exc.strerror or exc})") \
                 from None
@@ -155,9 +159,3 @@ def cir(
                               "mean_path_gain_db": (float(10 * np.log10(power[k].mean()))
                                                     if power[k].mean() > 0 else None)}
                              for k, lab in enumerate(labels)])
-
-
-def _title(scene: str, solver, freqs) -> str:
-    return (f"{scene}: {freqs[0] / 1e9:.4g}-{freqs[-1] / 1e9:.4g} GHz, "
-            f"{solver.max_num_reflections}R {solver.max_num_transmissions}T "
-            f"{solver.max_num_diffractions}D")

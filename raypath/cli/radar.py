@@ -91,6 +91,7 @@ def radar(
     import numpy as np
 
     from raypath.cli.antennas import antenna_option
+    from raypath.simulator.io import figures
     from raypath.simulator.io.scenes import resolve_scene
     from raypath.simulator.io.wideband_io import radar_block, write_bscan
     from raypath.simulator.wideband import radar as rd
@@ -147,9 +148,8 @@ def radar(
             with progress_bar(f"radar in {sc.name} ({stem})") as bar:
                 scans[stem] = rd.acquire(sc, config, positions, progress=bar)
         files = []
-        setting = (f"{freqs[0] / 1e9:.3g}-{freqs[-1] / 1e9:.3g} GHz, "
-                   f"{solver.max_num_reflections}R {solver.max_num_transmissions}T, "
-                   f"{ant.describe()}")
+        setting = (f"{figures.band_text(freqs[0], freqs[-1])}, "
+                   f"{figures.orders_text(solver.settings())}, {ant.label()} antenna")
         try:
             for stem, scan in scans.items():
                 files += write_bscan(scan, folder, stem, f"B-scan of {loaded.name} ({stem}): "
@@ -157,7 +157,8 @@ def radar(
             if moved:
                 diff = rd.subtract(scans["moved"], scans["bscan"])
                 files += write_bscan(diff, folder, "difference",
-                                     f"{loaded.name}: {moved[0]} moved by {moved[1]} m, "
+                                     f"{loaded.name}: {moved[0]} moved by "
+                                     f"({', '.join(f'{c:g}' for c in moved[1])}) m, "
                                      f"background subtracted", max_delay).values()
         except OSError as exc:
             raise RaypathError(f"--out {str(out)!r}: cannot write ({exc.strerror or exc})") \

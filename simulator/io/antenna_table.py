@@ -57,6 +57,7 @@ def read_pattern_table(path: str | Path) -> TablePattern:
             ph[it, ip] = col[f"phase_{pol}_deg"]
         tables.append(np.sqrt(10.0 ** (g / 10.0)) * np.exp(1j * np.radians(ph)))
     try:
-        return TablePattern(np.radians(theta), np.radians(phi), tables[0], tables[1])
+        return TablePattern(np.radians(theta), np.radians(phi), tables[0], tables[1],
+                            name=Path(p).name)
     except ValueError as exc:
         raise RaypathError(f"{p}: {exc}") from None

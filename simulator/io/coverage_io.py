@@ -104,6 +104,13 @@ def coverage_figure(cmap: CoverageMap, scene=None, layer: str | int = "best",
     mask = cmap.mask
     no_path = ~reached & ~mask
     shown = np.where(reached & ~mask & np.isfinite(values), values, np.nan)
+    categories = [(no_path, figures.NO_PATH_COLOUR, "no path"),
+                  (mask, figures.MASKED_COLOUR, "inside buildings (not computed)")]
+    if layer == "sinr":
+        unbounded = reached & ~mask & np.isposinf(values)
+        if unbounded.any():
+            categories.append((unbounded, figures.UNBOUNDED_COLOUR,
+                               "no interferer (SINR unbounded)"))
     fig = figures.new_figure()
     ax = fig.subplots()
     finite = shown[np.isfinite(shown)]
@@ -116,7 +123,7 @@ def coverage_figure(cmap: CoverageMap, scene=None, layer: str | int = "best",
     if len(cmap.grid.shape) == 2:
         x, y, c = cmap.grid.x, cmap.grid.y, cmap.grid.cell_m
         extent = (x[0] - c / 2, x[-1] + c / 2, y[0] - c / 2, y[-1] + c / 2)
-        for cells, colour in ((no_path, figures.NO_PATH_COLOUR), (mask, figures.MASKED_COLOUR)):
+        for cells, colour, _ in categories:
             ax.imshow(np.where(cells, 1.0, np.nan), origin="lower", extent=extent,
                       cmap=ListedColormap([colour]), vmin=0, vmax=1, interpolation="nearest")
         im = ax.imshow(np.ma.masked_invalid(shown), origin="lower", extent=extent, cmap=cm,
@@ -125,8 +132,8 @@ def coverage_figure(cmap: CoverageMap, scene=None, layer: str | int = "best",
         ax.set_ylim(extent[2], extent[3])
     else:
         p = cmap.grid.points
-        ax.scatter(p[no_path, 0], p[no_path, 1], c=figures.NO_PATH_COLOUR, s=8)
-        ax.scatter(p[mask, 0], p[mask, 1], c=figures.MASKED_COLOUR, s=8)
+        for cells, colour, _ in categories:
+            ax.scatter(p[cells, 0], p[cells, 1], c=colour, s=8)
         im = ax.scatter(p[:, 0], p[:, 1], c=np.ma.masked_invalid(shown), cmap=cm, vmin=vmin,
                         vmax=vmax, s=8)
     ax.set_facecolor(figures.BACKGROUND)
@@ -151,8 +158,7 @@ def coverage_figure(cmap: CoverageMap, scene=None, layer: str | int = "best",
     if layer == "best_server":
         bar.set_ticks(range(n_tx))
         bar.set_ticklabels(names)
-    figures.legend_patches(ax, [(figures.NO_PATH_COLOUR, "no path"),
-                                (figures.MASKED_COLOUR, "inside buildings (not computed)")])
+    figures.legend_patches(ax, [(colour, text) for _, colour, text in categories])
     return fig
 
 

@@ -19,6 +19,9 @@ import numpy.typing as npt
 
 NO_PATH_COLOUR = "#e6e1d6"
 """Cells of the map that no path reaches (a deep fade is a colour; no signal is this)."""
+UNBOUNDED_COLOUR = "#f2b8d2"
+"""SINR map cells that only the serving transmitter reaches (no interference, no noise
+floor given: the SINR is unbounded)."""
 MASKED_COLOUR = "#6b6b6b"
 """Cells not computed: inside closed bodies (buildings)."""
 BACKGROUND = "white"
@@ -64,6 +67,14 @@ def orders_text(solver: dict | None) -> str:
     if depth is not None and depth < total:
         text += f", depth {depth}"
     return text
+
+
+def band_text(f_lo_hz: float, f_hi_hz: float) -> str:
+    """``"1-4 GHz"``, ``"900 MHz-2.4 GHz"``."""
+    lo, hi = frequency_text(f_lo_hz), frequency_text(f_hi_hz)
+    if lo.split()[1] == hi.split()[1]:
+        return f"{lo.split()[0]}-{hi}"
+    return f"{lo}-{hi}"
 
 
 def frequency_text(frequency_hz: float) -> str:

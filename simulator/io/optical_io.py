@@ -118,7 +118,7 @@ MAX_PANELS = 16
 """Pairs drawn one panel each (a grid of sources x receivers); beyond, the first ones."""
 
 
-def ir_figure(res: ImpulseResponse, title: str = "", max_orders: int = 6):
+def ir_figure(res: ImpulseResponse, title: str = "", max_orders: int = 6, scene: str = ""):
     """h(t) per bounce order and in total, one panel per (source, receiver) pair (a grid,
     up to :data:`MAX_PANELS`), linear axes in ns as Barry's figures; the LOS delay and
     power are marked in each panel."""
@@ -157,17 +157,19 @@ def ir_figure(res: ImpulseResponse, title: str = "", max_orders: int = 6):
     for ax in axes[len(pairs):]:
         ax.set_visible(False)
     shown = "" if len(pairs) == n_src * n_rx else f", first {len(pairs)} of {n_src * n_rx} pairs"
-    fig.suptitle(title or f"impulse responses ({res.method} side, {res.paths:,} paths, "
-                          f"{res.bounces} bounces{shown})", fontsize=10)
+    fig.suptitle(title or f"{scene + ': ' if scene else ''}impulse responses ({res.method} "
+                          f"side, {res.paths:,} paths, {res.bounces} bounces{shown})",
+                 fontsize=10)
     fig.tight_layout()
     return fig
 
 
-def plot_png_bytes(res: ImpulseResponse, title: str = "", max_orders: int = 6) -> bytes:
+def plot_png_bytes(res: ImpulseResponse, title: str = "", max_orders: int = 6,
+                   scene: str = "") -> bytes:
     """PNG of :func:`ir_figure`."""
     from raypath.simulator.io import figures
 
-    return figures.png_bytes(ir_figure(res, title, max_orders))
+    return figures.png_bytes(ir_figure(res, title, max_orders, scene))
 
 
 def read_pulse(path: Path) -> tuple[np.ndarray, float]:
@@ -212,6 +214,6 @@ def write_ir(res: ImpulseResponse, out_dir: Path, *, extra: dict[str, Any] | Non
         write_atomic(files["waveform"], waveform_csv_text(waveform, res.grid.bin_width_s).encode())
     if png:
         files["png"] = out_dir / "h.png"
-        write_atomic(files["png"], plot_png_bytes(res))
+        write_atomic(files["png"], plot_png_bytes(res, scene=str((extra or {}).get("scene", ""))))
     write_atomic(files["summary"], (json.dumps(summary(res, extra), indent=2) + "\n").encode())
     return files

@@ -127,8 +127,12 @@ def tunnel_figure(paths, a, dist, gain_db, f, pol, cir_rx, name: str = ""):
     ax[1].set_title(f"power-delay profile at {dist[cir_rx]:.0f} m ({kept} of {idx.size} paths "
                     f"within {PDP_RANGE_DB:g} dB)", fontsize=9)
     ax[1].grid(True, alpha=0.3)
-    fig.suptitle(f"{name + ': ' if name else ''}{f / 1e9:g} GHz, {pol} polarisation, "
-                 f"{paths.num_paths} paths", fontsize=9)
+    st = getattr(paths, "stats", {}) or {}
+    launch = (f", up to {st['max_reflections']}R from {st['rays']:,} rays"
+              if "rays" in st and "max_reflections" in st else "")
+    tx = ", ".join(f"{c:g}" for c in paths.transmitters[0])
+    fig.suptitle(f"{name + ': ' if name else ''}tx ({tx}) m, {figures.frequency_text(f)}, "
+                 f"{pol} polarisation{launch}, {paths.num_paths:,} paths", fontsize=9)
     fig.tight_layout()
     return fig
 

@@ -145,9 +145,11 @@ def channel_npz_bytes(channel) -> bytes:
     return buf.getvalue()
 
 
-def cir_figure(channel, t_s, r, title: str = "", floor_db: float = 80.0):
-    """|H| [dB] over the band [GHz] and |r| [dB] over the delay [ns] per receiver; the
-    delay axis shows the paths' delays (not the whole alias-free axis). With no path the
+def cir_figure(channel, t_s, r, title: str = "", floor_db: float = 80.0,
+               labels: list[str] | None = None):
+    """|H| [dB] over the band [GHz] and |r| [dB] over the delay [ns] per receiver
+    (``labels``, default ``rx 0``, ...); the delay axis shows the paths' delays (not the
+    whole alias-free axis), |r| down to ``floor_db`` below its peak. With no path the
     band is still the frequency axis and the panels say so."""
     from raypath.simulator.io import figures
 
@@ -157,10 +159,11 @@ def cir_figure(channel, t_s, r, title: str = "", floor_db: float = 80.0):
     with np.errstate(divide="ignore"):
         h_db = 20 * np.log10(np.abs(channel.H))
         r_db = 20 * np.log10(np.abs(r))
+    names = labels or [f"rx {i}" for i in range(len(channel.H))]
     for i in range(len(channel.H)):
         if np.any(np.isfinite(h_db[i])):
-            ax1.plot(f_ghz, h_db[i], lw=0.8, label=f"rx {i}")
-            ax2.plot(t_s * 1e9, r_db[i], lw=0.8, label=f"rx {i}")
+            ax1.plot(f_ghz, h_db[i], lw=0.8, label=names[i])
+            ax2.plot(t_s * 1e9, r_db[i], lw=0.8, label=names[i])
     ax1.set_xlim(f_ghz[0], f_ghz[-1])
     finite = r_db[np.isfinite(r_db)]
     if finite.size:
@@ -185,7 +188,8 @@ def cir_figure(channel, t_s, r, title: str = "", floor_db: float = 80.0):
     return fig
 
 
-def write_cir(channel, t_s, r, out_dir: Path, metadata: dict, title: str = "") -> dict[str, Path]:
+def write_cir(channel, t_s, r, out_dir: Path, metadata: dict, title: str = "",
+              labels: list[str] | None = None) -> dict[str, Path]:
     """``cfr.npz`` (``frequency_hz`` (K,), complex ``H`` (n_rx, K)), ``cir.npz`` (``t_s`` (T,),
     complex ``r`` (n_rx, T), the path list ``path_rx``, ``path_delay_s``, ``path_a``) and
     ``cir.png`` (:func:`cir_figure`)."""
@@ -202,5 +206,6 @@ def write_cir(channel, t_s, r, out_dir: Path, metadata: dict, title: str = "") -
                         path_a=channel.a, center_frequency_hz=channel.center_frequency_hz,
                         metadata=meta)
     write_atomic(files["cir"], buf.getvalue())
-    write_atomic(files["png"], figures.png_bytes(cir_figure(channel, t_s, r, title)))
+    write_atomic(files["png"], figures.png_bytes(cir_figure(channel, t_s, r, title,
+                                                            labels=labels)))
     return files
