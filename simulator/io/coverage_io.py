@@ -73,6 +73,9 @@ def footprint_polygons(scene, z_above: float) -> list[np.ndarray]:
     return [c[:, :2] for c in corners[up]]
 
 
+DYNAMIC_RANGE_DB = 80.0
+"""Colour range of the maps: cells weaker than the strongest by more take the floor
+colour (the bar then says so)."""
 LAYERS = ("best", "best_server", "sinr")
 """Map layers drawn besides the per-transmitter ones (an int index)."""
 
@@ -118,7 +121,9 @@ def coverage_figure(cmap: CoverageMap, scene=None, layer: str | int = "best",
         cm, vmin, vmax = ListedColormap([f"C{k % 10}" for k in range(n_tx)]), -0.5, n_tx - 0.5
     else:
         vmax = float(finite.max()) if finite.size else 0.0
-        vmin = max(float(finite.min()), vmax - 80.0) if finite.size else -100.0
+        vmin = max(float(finite.min()), vmax - DYNAMIC_RANGE_DB) if finite.size else -100.0
+        if finite.size and finite.min() < vmin:
+            label += f" ({DYNAMIC_RANGE_DB:g} dB range)"
         cm = "viridis"
     if len(cmap.grid.shape) == 2:
         x, y, c = cmap.grid.x, cmap.grid.y, cmap.grid.cell_m
