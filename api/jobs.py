@@ -48,7 +48,7 @@ class CoverageRequest(BaseModel):
     max_transmissions: int = Field(0, ge=0)
     max_depth: int | None = Field(None, ge=0)
     diffraction_lit_region: bool = Field(True, description="Diffraction outside the shadow too.")
-    diffraction_model: Literal["luebbers", "pec", "sionna"] = Field(
+    diffraction_model: Literal["luebbers", "holm", "pec", "sionna"] = Field(
         "luebbers", description="Lossy-wedge diffraction coefficient.")
     sub_samples: int = Field(1, ge=1, le=8, description="k x k points averaged per cell.")
     cell_average: Literal["points", "adaptive", "area"] = Field("points", description=(
@@ -164,7 +164,7 @@ class PathsRequest(BaseModel):
     max_transmissions: int = Field(0, ge=0)
     max_depth: int | None = Field(None, ge=0)
     diffraction_lit_region: bool = Field(True, description="Diffraction outside the shadow too.")
-    diffraction_model: Literal["luebbers", "pec", "sionna"] = Field(
+    diffraction_model: Literal["luebbers", "holm", "pec", "sionna"] = Field(
         "luebbers", description="Lossy-wedge diffraction coefficient.")
 
 

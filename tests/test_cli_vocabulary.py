@@ -194,3 +194,21 @@ def test_number_checks_give_unit_and_range():
         check_number(0.0, "--x", "m", 0.0, 1.0, low_open=True)
     with pytest.raises(RaypathError, match=r"must be a finite number \[dB\]"):
         check_number(math.nan, "--y", "dB")
+
+
+def test_the_api_offers_the_cli_s_diffraction_models():
+    import typing
+
+    from raypath.api import jobs
+
+    for model in (jobs.CoverageRequest, jobs.PathsRequest):
+        choices = typing.get_args(model.model_fields["diffraction_model"].annotation)
+        assert choices == opt.DIFFRACTION_CHOICES, model
+
+
+def test_a_dc_gain_is_dimensionless(tmp_path):
+    result = runner.invoke(app, ["ir", "barry1993_a", "--paths", "3000", "--bounces", "1",
+                                 "--seed", "1", "--no-png", "--out", str(tmp_path / "o")])
+    assert result.exit_code == 0, result.output
+    line = [x for x in result.output.splitlines() if "DC gain" in x][0]
+    assert re.search(r"DC gain \S+ \+- \S+ \(received \S+ W\)", line), line
