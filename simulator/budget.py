@@ -49,17 +49,26 @@ class Estimate:
     work: str
 
 
+def env_seconds(name: str, default: float, allow_zero: bool = False) -> float:
+    """The environment variable ``name`` as a finite number of seconds (> 0, or >= 0 with
+    ``allow_zero``), ``default`` when unset; a RaypathError naming it otherwise."""
+    text = os.environ.get(name)
+    if text is None:
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and (value >= 0 if allow_zero else value > 0)):
+        raise RaypathError(f"{name}={text!r}: must be a number of seconds "
+                           f"{'>= 0' if allow_zero else '> 0'}")
+    return value
+
+
 def budget_seconds(budget_s: float | None = None) -> float:
     """The budget in force [s]: ``budget_s``, else ``RAYPATH_BUDGET_S``, else the default."""
     if budget_s is None:
-        text = os.environ.get("RAYPATH_BUDGET_S")
-        if text is None:
-            return DEFAULT_BUDGET_S
-        try:
-            budget_s = float(text)
-        except ValueError:
-            raise RaypathError(f"RAYPATH_BUDGET_S={text!r}: must be a number of seconds") \
-                from None
+        budget_s = env_seconds("RAYPATH_BUDGET_S", DEFAULT_BUDGET_S)
     if not (budget_s > 0 and math.isfinite(budget_s)):
         raise RaypathError(f"budget {budget_s!r}: must be a positive number of seconds")
     return float(budget_s)

@@ -10,6 +10,23 @@ import pytest
 LLVM19 = "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1"
 
 
+@pytest.fixture()
+def captured_figures(monkeypatch):
+    """The matplotlib figures turned into PNG bytes during the test, in order (read
+    before saving, through raypath.simulator.io.figures.png_bytes)."""
+    from raypath.simulator.io import figures
+
+    seen = []
+    original = figures.png_bytes
+
+    def capture(fig):
+        seen.append(fig)
+        return original(fig)
+
+    monkeypatch.setattr(figures, "png_bytes", capture)
+    return seen
+
+
 def sionna_rt():
     """Import and return ``sionna.rt`` on the CPU (LLVM variant), or skip/fail the test.
 

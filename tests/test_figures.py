@@ -6,26 +6,16 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from raypath.cli.app import app
-from raypath.simulator.io import figures
 from tests.test_readme_cli import check_figure
 
 
 @pytest.fixture()
-def captured(monkeypatch):
-    seen = []
-    original = figures.png_bytes
-
-    def capture(fig):
-        seen.append(fig)
-        return original(fig)
-
-    monkeypatch.setattr(figures, "png_bytes", capture)
-    return seen
+def captured(captured_figures):
+    return captured_figures
 
 
 def _run(args):

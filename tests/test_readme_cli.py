@@ -128,19 +128,12 @@ def _results_agree(argv: list[str], folder: Path, figs: list) -> None:
 
 @pytest.mark.parametrize("argv,stated", EXAMPLES, ids=[" ".join(a[:2]) for a, _ in EXAMPLES])
 def test_readme_example_runs_and_its_pictures_are_readable(argv, stated, tmp_path,
-                                                           monkeypatch):
+                                                           monkeypatch, captured_figures):
     if any(a.startswith("sionna:") for a in argv):
         pytest.importorskip("sionna")
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("RAYPATH_CACHE_DIR", str(tmp_path / "cache"))
-    seen = []
-    original = figures.png_bytes
-
-    def capture(fig):
-        seen.append(fig)
-        return original(fig)
-
-    monkeypatch.setattr(figures, "png_bytes", capture)
+    seen = captured_figures
     result = CliRunner().invoke(app, argv, terminal_width=200)
     assert result.exit_code == 0, result.output
     assert "Traceback" not in result.output

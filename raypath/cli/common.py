@@ -102,16 +102,9 @@ PROGRESS_S = 10.0
 def progress_interval() -> float:
     """``RAYPATH_PROGRESS_S`` [s] (>= 0), else :data:`PROGRESS_S`; a RaypathError when it
     is not a number."""
-    text = os.environ.get("RAYPATH_PROGRESS_S")
-    if text is None:
-        return PROGRESS_S
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value >= 0):
-        raise RaypathError(f"RAYPATH_PROGRESS_S={text!r}: must be a number of seconds >= 0")
-    return value
+    from raypath.simulator.budget import env_seconds
+
+    return env_seconds("RAYPATH_PROGRESS_S", PROGRESS_S, allow_zero=True)
 
 
 @contextmanager
