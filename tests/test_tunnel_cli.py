@@ -190,3 +190,22 @@ def test_cli_torus_bend_end_to_end(tmp_path):
     assert any("arch" in names[i] and "section1" in names[i]
                for p in data["paths"] for i in p["primitives"])      # torus reflections
     assert all(np.isfinite(p["gain_db"]) for p in data["paths"])
+
+
+def test_tunnel_file_devices_by_name_and_by_default(tmp_path):
+    path = tmp_path / "t_rx.yaml"
+    path.write_text("""name: t_rx
+tunnel:
+  profile: {shape: rectangular, width: 4, height: 3}
+  sections: [{kind: straight, length: 200}]
+transmitters: [{name: antenna, position: [5, 0, 1.5]}]
+receivers: [{name: train, position: [100, 0, 1.5]}, {name: far, position: [150, 0.5, 1.2]}]
+""")
+    base = ["tunnel", str(path), "--rays", "3000", "--max-reflections", "3", "--json"]
+    both = json.loads(_run(base + ["--out", str(tmp_path / "a")]).stdout)
+    assert len(both["paths_per_receiver"]) == 2
+    one = json.loads(_run(base + ["--tx", "antenna", "--rx", "train", "--out",
+                                  str(tmp_path / "b")]).stdout)
+    assert one["paths_per_receiver"] == both["paths_per_receiver"][:1]
+    bad = _run(base + ["--rx", "platform", "--out", str(tmp_path / "c")])
+    assert bad.exit_code == 2 and "--rx 'platform'" in bad.output

@@ -118,7 +118,7 @@ def tunnel(
         folder = out_folder(out)
         tun, info = load_tunnel(tunnel_file)
         tx_p = _tunnel_transmitter(tx, info)
-        rxs = _tunnel_receivers(rx, rx_line, rx_axis, tun)
+        rxs = _tunnel_receivers(rx, rx_line, rx_axis, tun, info)
         k_rx = rxs.shape[0] - 1 if cir_rx is None else cir_rx
         if not 0 <= k_rx < rxs.shape[0]:
             raise RaypathError(f"--cir-rx {cir_rx}: must lie in [0, {rxs.shape[0] - 1}]")
@@ -169,14 +169,19 @@ def _tunnel_transmitter(tx: str | None, info: dict) -> np.ndarray:
     raise RaypathError("give --tx X,Y,Z (the tunnel file has no transmitter)")
 
 
-def _tunnel_receivers(rx, rx_line, rx_axis, tun) -> np.ndarray:
-    """Receivers [m] of ``--rx``, ``--rx-line`` and ``--rx-axis`` (at least one)."""
-    parts = [np.array([parse_vector(r, "--rx") for r in rx])] if rx else []
+def _tunnel_receivers(rx, rx_line, rx_axis, tun, info: dict | None = None) -> np.ndarray:
+    """Receivers [m] of ``--rx`` (X,Y,Z or a receiver of the tunnel file), ``--rx-line``
+    and ``--rx-axis``, else the tunnel file's receivers."""
+    named = {d["name"]: d["position"] for d in (info or {}).get("receivers", [])}
+    parts = [np.array([named[r] if r in named else parse_vector(r, "--rx") for r in rx],
+                      dtype=np.float64)] if rx else []
     if rx_line is not None:
         parts.append(parse_rx_line(rx_line))
     if rx_axis is not None:
         parts.append(parse_rx_axis(rx_axis, tun))
+    if not parts and named:
+        parts.append(np.array(list(named.values()), dtype=np.float64))
     if not parts:
         raise RaypathError("give --rx X,Y,Z, --rx-line X0,Y0,Z0:X1,Y1,Z1:N or "
-                           "--rx-axis S0:S1:N[:Y,Z]")
+                           "--rx-axis S0:S1:N[:Y,Z] (the tunnel file has no receiver)")
     return np.concatenate(parts).reshape(-1, 3)

@@ -70,9 +70,10 @@ def load_tunnel(spec: str | os.PathLike) -> tuple[Tunnel, dict[str, Any]]:
     data = read_description(path)
     info = {"name": str(data.get("name", path.stem)), "description": data.get("description", ""),
             "file": str(path),
-            "transmitters": [{"name": str(d.get("name", f"tx_{k}")), "position": d["position"]}
-                             for k, d in enumerate(data.get("transmitters") or [])
-                             if isinstance(d, dict) and "position" in d]}
+            **{kind: [{"name": str(d.get("name", f"{kind[:2]}_{k}")), "position": d["position"]}
+                      for k, d in enumerate(data.get(kind) or [])
+                      if isinstance(d, dict) and "position" in d]
+               for kind in ("transmitters", "receivers")}}
     tunnel, warnings = tunnel_from_description(data, where=str(path))
     info["warnings"] = warnings
     return tunnel, info
