@@ -3,32 +3,46 @@
 Create it with :func:`create_app` and serve it with uvicorn (``raypath serve``).
 Endpoints are versioned under ``/v1`` and documented by the generated OpenAPI
 schema at ``/openapi.json`` (``/docs`` renders it).
+
+The API process does no heavy work: it validates requests, streams bodies (bounded
+by :class:`BodyLimit`) and hands every computation, including the parsing of an
+upload and the synchronous paths request, to a limited worker process
+(:mod:`raypath.api.workers`). Every failure the request causes is a 4xx naming the
+field; a 5xx is a server fault, logged with a request id and answered without
+internals.
 """
 
 from __future__ import annotations
 
+import asyncio
 import importlib.resources
 import json
+import logging
+import re
+import uuid
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
-from fastapi import Depends, FastAPI, Query, Request
+from fastapi import Depends, FastAPI, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
-from starlette.concurrency import run_in_threadpool
 
 from raypath.api import jobs as job_kinds
+from raypath.api.auth import Keys
 from raypath.api.models import (ErrorBody, JobAccepted, JobStatus, MaterialInfo, SceneByName,
                                 SceneInfo)
-from raypath.api.scenes import UPLOAD_FORMATS, load_upload, resolve_reference
+from raypath.api.scenes import (UPLOAD_FORMATS, is_scene_id, named_scene_path, register_named,
+                                register_upload)
 from raypath.api.settings import Settings
-from raypath.api.store import JobStore
-from raypath.api.workers import WorkerPool
+from raypath.api.store import JobStore, QuotaError
+from raypath.api.workers import LimitedCallError, Limits, WorkerPool
 from raypath.physics.materials import ITU_MATERIALS, ITU_P2040_REVISION
 from raypath.simulator.errors import SceneError
-from raypath.simulator.io.coverage_io import footprint_polygons
-from raypath.simulator.io.scenes import load_scene, shipped_scenes
+from raypath.simulator.io.scenes import shipped_scenes
+
+log = logging.getLogger("raypath.api")
+_JOB_ID = re.compile(r"^[0-9a-f]{32}$")
 
 
 class ApiError(Exception):
@@ -39,73 +53,158 @@ class ApiError(Exception):
         self.status, self.message, self.headers = status, message, headers or {}
 
 
+class BodyLimit:
+    """ASGI middleware: 413 for a body over its limit, declared or streamed, before it is
+    read whole. Scene uploads (POST /v1/scenes) get ``upload_limit``, every other
+    request ``body_limit``."""
+
+    def __init__(self, app, body_limit: int, upload_limit: int) -> None:
+        self.app, self.body_limit, self.upload_limit = app, body_limit, upload_limit
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        upload = scope["method"] == "POST" and scope["path"].rstrip("/") == "/v1/scenes"
+        limit = self.upload_limit if upload else self.body_limit
+        variable = "RAYPATH_MAX_UPLOAD_BYTES" if upload else "RAYPATH_MAX_BODY_BYTES"
+        declared = dict(scope.get("headers") or []).get(b"content-length", b"")
+        if declared.isdigit() and int(declared) > limit:
+            return await _send_error(send, 413, f"the body of {int(declared):,} bytes exceeds "
+                                                f"the limit of {limit:,} bytes ({variable})")
+        seen = 0
+
+        async def limited_receive():
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > limit:
+                    raise HTTPException(413, f"the body exceeds the limit of "
+                                                      f"{limit:,} bytes ({variable})")
+            return message
+
+        return await self.app(scope, limited_receive, send)
+
+
+async def _send_error(send, status: int, detail: str) -> None:
+    body = json.dumps({"detail": detail}).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"),
+                            (b"content-length", str(len(body)).encode()),
+                            (b"connection", b"close")]})
+    await send({"type": "http.response.body", "body": body})
+
+
 class Service:
-    """The state one app instance serves from: settings, job store, worker pool, and the
-    helpers its routes share (scene lookup, submission, job and result lookup)."""
+    """The state one app instance serves from: settings, keys, job store, worker pool,
+    and the helpers its routes share (owners, scenes, submission, job and result lookup)."""
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
+        self.keys = Keys(settings.api_key, settings.api_keys_file)
         self.store = JobStore(settings.data_dir)
-        self.pool = WorkerPool(self.store, settings.workers)
-        self.scene_cache: dict[str, dict[str, Any]] = {}
+        self.pool = WorkerPool(self.store, settings.workers, Limits.for_jobs(settings),
+                               Limits.for_uploads(settings), retention_s=settings.retention_s,
+                               sweep_s=settings.sweep_s)
+        self.scenes_dir = settings.data_dir / "scenes"
+        self._parsing: asyncio.Semaphore | None = None
+        self._waiting = 0
 
-    def require_key(self, request: Request) -> None:
-        key = self.settings.api_key
-        if key is not None and request.headers.get("x-api-key") != key:
+    def owner(self, request: Request) -> str:
+        """The owner of the request's key (a dependency of every /v1 route); 401 without."""
+        owner = self.keys.owner(request.headers.get("x-api-key"))
+        if owner is None:
             raise ApiError(401, "missing or wrong API key (header X-API-Key)")
+        return owner
 
-    def scene_for_request(self, ref: str) -> dict[str, Any]:
-        """The stored or shipped scene a job request names: its load reference and bounds."""
-        stored = self.store.get_scene(ref)
-        if ref in self.scene_cache and stored is None:
-            return self.scene_cache[ref]
+    async def in_worker(self, target, *args):
+        """``target(*args)`` in a limited process, at most ``workers`` at once; 429 when
+        ``max_queue`` calls already wait, 422 when it fails on its input or a limit."""
+        if self._parsing is None:
+            self._parsing = asyncio.Semaphore(self.settings.workers)
+        if self._waiting >= self.settings.max_queue:
+            raise ApiError(429, "too many scenes are being parsed; retry later",
+                           headers={"Retry-After": str(self.settings.retry_after_s)})
+        self._waiting += 1
         try:
-            target = resolve_reference(ref, stored)
+            async with self._parsing:
+                return await self.pool.call(target, *args)
+        except LimitedCallError as exc:
+            if exc.kind == "internal":
+                raise
+            raise ApiError(422, str(exc)) from None
+        finally:
+            self._waiting -= 1
+
+    async def named_scene(self, ref: str) -> dict[str, Any]:
+        """The stored record of a shipped or Sionna scene, registered on first use."""
+        try:
+            named_scene_path(ref)  # checks the name against the lists before any file
         except SceneError as exc:
-            raise ApiError(422, f"scene: {exc}") from None
-        if stored is not None:
-            entry = {"load": target, "bounds_m": stored["summary"]["bounds_m"]}
+            raise ApiError(422, str(exc)) from None
+        stored = self.store.named_scene(ref)
+        if stored is None:
+            record = await self.in_worker(register_named, ref, str(self.scenes_dir))
+            self.store.put_scene(record["id"], record["name"], ref, record["file"],
+                                 record["summary"])
+            stored = self.store.get_scene(record["id"])
+        return stored
+
+    async def scene_for_request(self, ref: str, owner: str) -> dict[str, Any]:
+        """The scene a job request names: its id, load reference and bounds."""
+        if is_scene_id(ref):
+            stored = self.store.get_scene(ref, owner)
+            if stored is None:
+                raise ApiError(422, f"scene: no scene with id {ref!r}")
+            if stored["source"] == "upload" and not Path(stored["file"] or "").is_file():
+                raise ApiError(422, f"scene: the stored file of scene {ref} is gone; "
+                                    f"upload it again")
         else:
             try:
-                scene = load_scene(target)
-            except SceneError as exc:
-                raise ApiError(422, f"scene: {exc}") from None
-            entry = {"load": target, "bounds_m": scene.bounds.tolist()}
-            self.scene_cache[ref] = entry
-        return entry
+                stored = await self.named_scene(ref)
+            except ApiError as exc:
+                raise ApiError(exc.status, f"scene: {exc.message}", exc.headers) from None
+        return {"id": stored["id"], "load": stored["file"],
+                "bounds_m": stored["summary"]["bounds_m"]}
 
-    def submit(self, kind: str, request: dict[str, Any]) -> JobAccepted:
-        job_id = self.store.submit(kind, request, self.settings.max_queue)
-        if job_id is None:
-            raise ApiError(429, f"the job queue is full ({self.settings.max_queue} queued); "
-                                f"retry later",
-                           headers={"Retry-After": str(self.settings.retry_after_s)})
+    def submit(self, kind: str, request: dict[str, Any], owner: str, scene_id: str) -> str:
+        try:
+            job_id = self.store.submit(kind, request, self.settings.max_queue, owner, scene_id,
+                                       self.settings.queue_per_key if self.keys.enabled
+                                       else None)
+        except QuotaError as exc:
+            raise ApiError(429, str(exc),
+                           headers={"Retry-After": str(self.settings.retry_after_s)}) from None
         self.pool.wake()
+        return job_id
+
+    def accepted(self, job_id: str) -> JobAccepted:
         return JobAccepted(id=job_id, state="queued", status_url=f"/v1/jobs/{job_id}")
 
-    def job_or_404(self, job_id: str) -> dict[str, Any]:
-        job = self.store.get(job_id)
+    def job_or_404(self, job_id: str, owner: str) -> dict[str, Any]:
+        job = self.store.get(job_id, owner) if _JOB_ID.match(job_id) else None
         if job is None:
-            raise ApiError(404, f"no job with id {job_id!r}")
+            shown = repr(job_id) if len(job_id) <= 40 else f"{job_id[:40]!r}..."
+            raise ApiError(404, f"no job with id {shown}")
         return job
 
-    def status(self, job_id: str) -> JobStatus:
-        job = self.job_or_404(job_id)
+    def status(self, job: dict[str, Any]) -> JobStatus:
         return JobStatus(**{k: job[k] for k in JobStatus.model_fields})
 
-    def result_file(self, job_id: str, name: str) -> Path:
-        job = self.job_or_404(job_id)
+    def result_file(self, job_id: str, name: str, owner: str) -> Path:
+        job = self.job_or_404(job_id, owner)
         if job["state"] != "done":
             raise ApiError(404 if job["state"] in ("failed", "cancelled") else 409,
                            f"job {job_id} is {job['state']}: no result"
                            + (f" ({job['error']})" if job["error"] else ""))
-        path = self.store.job_dir(job_id) / name
+        path = self.store.result_dir(job_id) / name
         if not path.is_file():
             raise ApiError(404, f"job {job_id} ({job['kind']}) has no {name}")
         return path
 
 
-ERRORS = {401: {"model": ErrorBody}, 404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
+ERRORS = {401: {"model": ErrorBody}, 404: {"model": ErrorBody}, 413: {"model": ErrorBody},
+          422: {"model": ErrorBody}}
 """Error responses every /v1 endpoint documents."""
 
 
@@ -115,8 +214,7 @@ def create_app(settings: Settings) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        app.state.recovered = service.store.recover()
-        service.pool.start()
+        app.state.recovered = service.pool.start()
         yield
         service.pool.stop()
 
@@ -124,34 +222,47 @@ def create_app(settings: Settings) -> FastAPI:
                   description="Radio and optical-wireless propagation jobs. Units are SI and "
                               "appear in the field names (frequency_hz, height_m, ...).")
     app.state.settings, app.state.store, app.state.pool = settings, service.store, service.pool
-    _add_error_handlers(app)
-    v1 = [Depends(service.require_key)]
+    app.add_middleware(BodyLimit, body_limit=settings.max_body_bytes,
+                       upload_limit=settings.max_upload_bytes)
+    _add_error_handlers(app, settings)
+    v1 = [Depends(service.owner)]
     _add_basic_routes(app, service, v1)
     _add_scene_routes(app, service, v1)
-    _add_job_routes(app, service, v1)
+    _add_job_routes(app, service)
     return app
 
 
-def _add_error_handlers(app: FastAPI) -> None:
+def _add_error_handlers(app: FastAPI, settings: Settings) -> None:
     @app.exception_handler(ApiError)
     async def _api_error(request: Request, exc: ApiError):
-        return JSONResponse({"detail": exc.message}, status_code=exc.status, headers=exc.headers)
+        return JSONResponse({"detail": job_kinds.public_message(exc.message, settings.data_dir)},
+                            status_code=exc.status, headers=exc.headers)
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError):
         messages = []
-        for err in exc.errors():
+        for err in exc.errors()[:10]:
             where = ".".join(str(p) for p in err.get("loc", ()) if p != "body")
-            messages.append(f"{where or 'body'}: {err.get('msg')}")
+            messages.append(f"{where[:100] or 'body'}: {str(err.get('msg'))[:200]}")
         return JSONResponse({"detail": "; ".join(messages)}, status_code=422)
+
+    @app.exception_handler(Exception)
+    async def _server_fault(request: Request, exc: Exception):
+        request_id = uuid.uuid4().hex[:12]
+        log.error("request %s %s %s failed", request_id, request.method, request.url.path,
+                  exc_info=exc)
+        return JSONResponse({"detail": "internal server error", "request_id": request_id},
+                            status_code=500, headers={"X-Request-ID": request_id})
 
 
 def _add_basic_routes(app: FastAPI, service: Service, v1: list) -> None:
     """Liveness, the viewer page and the material library."""
     settings, store, pool = service.settings, service.store, service.pool
 
-    @app.get("/healthz", summary="Liveness and queue state")
+    @app.get("/healthz", summary="Liveness (and, without API keys, the queue state)")
     def healthz() -> dict[str, Any]:
+        if service.keys.enabled:
+            return {"status": "ok"}
         return {"status": "ok", "jobs": store.counts(), "running": pool.running(),
                 "workers": settings.workers, "kinds": sorted(job_kinds.RUNNERS)}
 
@@ -172,170 +283,210 @@ def _add_basic_routes(app: FastAPI, service: Service, v1: list) -> None:
         return out
 
 
-def _scene_info(scene, source: str) -> SceneInfo:
-    summary = scene.summary()
-    return SceneInfo(id=scene.content_hash, name=scene.name, source=source,
-                     triangles=summary["triangles"], faces=summary["faces"],
-                     wedges=summary["wedges"], bounds_m=summary["bounds_m"],
-                     materials=[m["name"] for m in summary["materials"]],
-                     warnings=summary["warnings"])
-
-
-async def _read_body(request: Request, limit: int) -> bytes:
-    """The request body, refused with 413 past ``limit`` bytes (declared or streamed)."""
-    declared = request.headers.get("content-length")
-    if declared is not None and declared.isdigit() and int(declared) > limit:
-        raise ApiError(413, f"upload of {declared} bytes exceeds the limit of "
-                            f"{limit} bytes (RAYPATH_MAX_UPLOAD_BYTES)")
-    body = bytearray()
-    async for chunk in request.stream():
-        body.extend(chunk)
-        if len(body) > limit:
-            raise ApiError(413, f"upload exceeds the limit of {limit} "
-                                f"bytes (RAYPATH_MAX_UPLOAD_BYTES)")
-    return bytes(body)
-
-
-async def _scene_by_name(service: Service, body: bytes) -> SceneInfo:
-    try:
-        ref = SceneByName.model_validate_json(body).name
-    except ValueError as exc:
-        raise ApiError(422, f"body: expected {{\"name\": SCENE}}: "
-                            f"{str(exc).splitlines()[0]}") from None
-    try:
-        path = resolve_reference(ref, None)
-        scene = await run_in_threadpool(load_scene, path)
-    except SceneError as exc:
-        raise ApiError(422 if "unknown scene" in str(exc) or "sionna" in str(exc) else 404,
-                       f"name: {exc}") from None
-    info = _scene_info(scene, source=ref)
-    service.store.put_scene(info.id, scene.name, ref, None, info.model_dump())
-    return info
-
-
 def _add_scene_routes(app: FastAPI, service: Service, v1: list) -> None:
-    """Scene registration (upload or name), listing, details and footprints."""
+    """Scene registration (upload or name), listing, details, footprints and release."""
     settings, store = service.settings, service.store
 
-    @app.post("/v1/scenes", dependencies=v1, status_code=201,
-              responses={**ERRORS, 413: {"model": ErrorBody}},
+    @app.post("/v1/scenes", status_code=201,
+              responses={**ERRORS, 429: {"model": ErrorBody}},
               summary="Register a scene: upload a file, or name a shipped or Sionna scene",
               openapi_extra={"requestBody": {"content": {
                   "application/json": {"schema": SceneByName.model_json_schema(),
                                        "example": {"name": "sionna:simple_street_canyon"}},
                   "application/octet-stream": {"schema": {"type": "string",
                                                           "format": "binary"}}}}})
-    async def post_scene(request: Request,
-                         format: str | None = Query(None, description=f"format of an uploaded "
-                                                    f"file: {', '.join(UPLOAD_FORMATS)}")
+    async def post_scene(request: Request, owner: str = Depends(service.owner),
+                         format: str | None = Query(None, max_length=20, description=(
+                             f"format of an uploaded file: {', '.join(UPLOAD_FORMATS)}"))
                          ) -> SceneInfo:
         content_type = request.headers.get("content-type", "")
-        body = await _read_body(request, settings.max_upload_bytes)
         if content_type.startswith("application/json") and format is None:
-            return await _scene_by_name(service, body)
+            body = await _read_json_body(request, settings.max_body_bytes)
+            try:
+                ref = SceneByName.model_validate_json(body).name
+            except ValueError as exc:
+                raise ApiError(422, f"body: expected {{\"name\": SCENE}}: "
+                                    f"{str(exc).splitlines()[0]}") from None
+            try:
+                stored = await service.named_scene(ref)
+            except ApiError as exc:
+                raise ApiError(exc.status, f"name: {exc.message}", exc.headers) from None
+            return SceneInfo(**stored["summary"])
         if format is None:
             raise ApiError(422, "format: give ?format=... for an uploaded file "
                                 f"({', '.join(UPLOAD_FORMATS)}), or a JSON body {{\"name\": ...}}")
+        if format.lower().lstrip(".") not in UPLOAD_FORMATS:
+            raise ApiError(422, f"format: unsupported upload format {format!r}; supported: "
+                                f"{', '.join(UPLOAD_FORMATS)}")
+        incoming = await _body_to_file(request, service.scenes_dir)
         try:
-            scene, file = await run_in_threadpool(load_upload, body, format,
-                                                  settings.data_dir / "scenes")
-        except SceneError as exc:
-            raise ApiError(422, f"upload: {exc}") from None
-        info = _scene_info(scene, source="upload")
-        store.put_scene(info.id, scene.name, "upload", str(file), info.model_dump())
-        return info
+            record = await service.in_worker(register_upload, str(incoming), format,
+                                             str(service.scenes_dir))
+        except ApiError as exc:
+            raise ApiError(exc.status, f"upload: {exc.message}", exc.headers) from None
+        finally:
+            incoming.unlink(missing_ok=True)
+        try:
+            store.put_scene(record["id"], record["name"], "upload", record["file"],
+                            record["summary"], owner, record["bytes"], settings.max_scenes,
+                            settings.max_scene_bytes)
+        except QuotaError as exc:
+            raise ApiError(429, f"quota: {exc}") from None
+        return SceneInfo(**record["summary"])
 
     @app.get("/v1/scenes", dependencies=v1, responses=ERRORS,
-             summary="Shipped scene names and registered scenes")
-    def list_scenes() -> dict[str, Any]:
-        return {"shipped": shipped_scenes(), "registered": store.list_scenes()}
+             summary="Shipped scene names and the scenes this key registered")
+    def list_scenes(owner: str = Depends(service.owner)) -> dict[str, Any]:
+        return {"shipped": shipped_scenes(), "registered": store.list_scenes(owner)}
 
-    @app.get("/v1/scenes/{scene_id}", dependencies=v1, responses=ERRORS,
-             summary="A registered scene")
-    def get_scene(scene_id: str) -> SceneInfo:
-        stored = store.get_scene(scene_id)
+    def stored_or_404(scene_id: str, owner: str) -> dict[str, Any]:
+        stored = store.get_scene(scene_id, owner) if is_scene_id(scene_id) else None
         if stored is None:
-            raise ApiError(404, f"no scene with id {scene_id!r}")
-        return SceneInfo(**stored["summary"])
+            shown = repr(scene_id) if len(scene_id) <= 80 else f"{scene_id[:80]!r}..."
+            raise ApiError(404, f"no scene with id {shown}")
+        return stored
 
-    @app.get("/v1/scenes/{scene_id}/footprint", dependencies=v1, responses=ERRORS,
+    @app.get("/v1/scenes/{scene_id}", responses=ERRORS, summary="A registered scene")
+    def get_scene(scene_id: str, owner: str = Depends(service.owner)) -> SceneInfo:
+        return SceneInfo(**stored_or_404(scene_id, owner)["summary"])
+
+    @app.delete("/v1/scenes/{scene_id}", responses=ERRORS,
+                summary="Forget an uploaded scene (its file goes once no job needs it)")
+    def delete_scene(scene_id: str, owner: str = Depends(service.owner)) -> dict[str, Any]:
+        stored = stored_or_404(scene_id, owner)
+        if stored["source"] != "upload":
+            raise ApiError(422, f"scene {scene_id} is a shipped or Sionna scene: nothing to "
+                                f"delete")
+        store.release_scene(scene_id, owner)
+        return {"id": scene_id, "deleted": True}
+
+    @app.get("/v1/scenes/{scene_id}/footprint", responses=ERRORS,
              summary="Top view of a registered scene: roof triangles [[x, y] x 3] [m]")
-    def scene_footprint(scene_id: str) -> dict[str, Any]:
-        stored = store.get_scene(scene_id)
-        if stored is None:
-            raise ApiError(404, f"no scene with id {scene_id!r}")
-        scene = load_scene(resolve_reference(scene_id, stored))
-        polys = footprint_polygons(scene, scene.bounds[0, 2] + 1e-6 * scene.scale)
-        return {"bounds_m": scene.bounds.tolist(),
-                "triangles": [[[round(float(x), 3), round(float(y), 3)] for x, y in p]
-                              for p in polys[:20000]]}
+    def scene_footprint(scene_id: str, owner: str = Depends(service.owner)) -> Response:
+        stored = stored_or_404(scene_id, owner)
+        path = service.scenes_dir / f"{stored['id']}.footprint.json"
+        if not path.is_file():
+            raise ApiError(404, f"the stored footprint of scene {scene_id} is gone; register "
+                                f"the scene again")
+        return Response(path.read_bytes(), media_type="application/json")
 
 
-def _add_job_routes(app: FastAPI, service: Service, v1: list) -> None:
+async def _read_json_body(request: Request, limit: int) -> bytes:
+    body = bytearray()
+    async for chunk in request.stream():
+        body.extend(chunk)
+        if len(body) > limit:
+            raise ApiError(413, f"the body exceeds the limit of {limit:,} bytes "
+                                f"(RAYPATH_MAX_BODY_BYTES)")
+    return bytes(body)
+
+
+async def _body_to_file(request: Request, folder: Path) -> Path:
+    """Stream the body into a server-named file (the upload limit is the middleware's)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f".incoming-{uuid.uuid4().hex}"
+    try:
+        with open(path, "wb") as f:
+            async for chunk in request.stream():
+                f.write(chunk)
+    except BaseException:
+        path.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _add_job_routes(app: FastAPI, service: Service) -> None:
     """Job submission (coverage, paths, optical IR), status, cancellation and results."""
     settings = service.settings
+    submit_errors = {**ERRORS, 429: {"model": ErrorBody}}
 
-    @app.post("/v1/coverage", dependencies=v1, status_code=202,
-              responses={**ERRORS, 429: {"model": ErrorBody}},
+    @app.post("/v1/coverage", status_code=202, responses=submit_errors,
               summary="Submit a coverage-map job (poll GET /v1/jobs/{id})")
-    def post_coverage(req: job_kinds.CoverageRequest) -> JobAccepted:
-        entry = service.scene_for_request(req.scene)
+    async def post_coverage(req: job_kinds.CoverageRequest,
+                            owner: str = Depends(service.owner)) -> JobAccepted:
+        entry = await service.scene_for_request(req.scene, owner)
         request = job_kinds.check_coverage(req, settings, entry["bounds_m"], ApiError)
-        return service.submit("coverage", {**request, "scene_load": entry["load"]})
+        return service.accepted(service.submit("coverage", {**request, "scene_load":
+                                                            entry["load"]}, owner, entry["id"]))
 
-    @app.post("/v1/paths", dependencies=v1,
-              responses={**ERRORS, 202: {"model": JobAccepted}, 429: {"model": ErrorBody}},
-              summary="Paths to a few receivers (answered at once) or many (a job, 202)")
-    async def post_paths(req: job_kinds.PathsRequest) -> Any:
-        entry = service.scene_for_request(req.scene)
+    @app.post("/v1/paths", responses={**submit_errors, 202: {"model": JobAccepted}},
+              summary="Paths: answered at once when a small request's job ends within "
+                      "RAYPATH_SYNC_WAIT_S, else a job (202)")
+    async def post_paths(req: job_kinds.PathsRequest,
+                         owner: str = Depends(service.owner)) -> Any:
+        entry = await service.scene_for_request(req.scene, owner)
         request = {**job_kinds.check_paths(req, settings, entry["bounds_m"], ApiError),
                    "scene_load": entry["load"]}
+        job_id = service.submit("paths", request, owner, entry["id"])
+        accepted = JSONResponse(service.accepted(job_id).model_dump(), status_code=202)
         if len(req.receivers) > settings.sync_max_receivers:
-            return JSONResponse(service.submit("paths", request).model_dump(), status_code=202)
-        try:
-            paths = await run_in_threadpool(job_kinds.compute_paths, request)
-        except job_kinds.JobInputError as exc:
-            raise ApiError(422, str(exc)) from None
-        return JSONResponse(job_kinds.paths_result(paths))
+            return accepted
+        job = await _wait_for(service, job_id, settings.sync_wait_s)
+        if job["state"] == "done":
+            return JSONResponse(json.loads(
+                service.result_file(job_id, "result.json", owner).read_text()))
+        if job["state"] == "failed":
+            if job["error_kind"] == "internal":
+                raise RuntimeError(f"paths job {job_id} failed: {job['error']}")
+            raise ApiError(422, job["error"] or "the paths job failed")
+        return accepted
 
-    @app.post("/v1/optical-ir", dependencies=v1, status_code=202,
-              responses={**ERRORS, 429: {"model": ErrorBody}},
+    @app.post("/v1/optical-ir", status_code=202, responses=submit_errors,
               summary="Submit an optical impulse-response job (Monte Carlo, per bounce order)")
-    def post_optical_ir(req: job_kinds.OpticalIrRequest) -> JobAccepted:
-        entry = service.scene_for_request(req.scene)
+    async def post_optical_ir(req: job_kinds.OpticalIrRequest,
+                              owner: str = Depends(service.owner)) -> JobAccepted:
+        entry = await service.scene_for_request(req.scene, owner)
         request = job_kinds.check_optical(req, settings, entry["bounds_m"], ApiError)
-        return service.submit("optical-ir", {**request, "scene_load": entry["load"]})
+        return service.accepted(service.submit("optical-ir", {**request, "scene_load":
+                                                              entry["load"]}, owner,
+                                               entry["id"]))
 
-    @app.get("/v1/jobs/{job_id}", dependencies=v1, responses=ERRORS,
+    @app.get("/v1/jobs/{job_id}", responses=ERRORS,
              summary="State, progress (0-1), timings and error of a job")
-    def get_job(job_id: str) -> JobStatus:
-        return service.status(job_id)
+    def get_job(job_id: str, owner: str = Depends(service.owner)) -> JobStatus:
+        return service.status(service.job_or_404(job_id, owner))
 
-    @app.delete("/v1/jobs/{job_id}", dependencies=v1, responses=ERRORS,
-                summary="Cancel a queued or running job")
-    def cancel_job(job_id: str) -> JobStatus:
-        service.job_or_404(job_id)
-        service.pool.cancel(job_id)
-        return service.status(job_id)
+    @app.delete("/v1/jobs/{job_id}", responses=ERRORS,
+                summary="Cancel a queued or running job; delete a finished job and its results")
+    def delete_job(job_id: str, owner: str = Depends(service.owner)) -> JobStatus:
+        job = service.job_or_404(job_id, owner)
+        if job["state"] in ("queued", "running"):
+            service.pool.cancel(job_id)
+            return service.status(service.job_or_404(job_id, owner))
+        service.store.delete_job(job_id)
+        return service.status(job)
 
-    _add_result_routes(app, service, v1)
+    _add_result_routes(app, service)
 
 
-def _add_result_routes(app: FastAPI, service: Service, v1: list) -> None:
+async def _wait_for(service: Service, job_id: str, wait_s: float) -> dict[str, Any]:
+    """The job once it has ended, or as it is after ``wait_s`` seconds."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + wait_s
+    while True:
+        job = service.store.get(job_id)
+        if job["state"] in ("done", "failed", "cancelled") or loop.time() > deadline:
+            return job
+        await asyncio.sleep(0.02)
+
+
+def _add_result_routes(app: FastAPI, service: Service) -> None:
     result_errors = {**ERRORS, 409: {"model": ErrorBody}}
 
-    @app.get("/v1/jobs/{job_id}/result", dependencies=v1, responses=result_errors,
+    @app.get("/v1/jobs/{job_id}/result", responses=result_errors,
              summary="The result of a finished job (JSON)")
-    def job_result(job_id: str) -> Any:
-        return JSONResponse(json.loads(service.result_file(job_id, "result.json").read_text()))
+    def job_result(job_id: str, owner: str = Depends(service.owner)) -> Any:
+        return Response(service.result_file(job_id, "result.json", owner).read_bytes(),
+                        media_type="application/json")
 
-    @app.get("/v1/jobs/{job_id}/result.npz", dependencies=v1, responses=result_errors,
+    @app.get("/v1/jobs/{job_id}/result.npz", responses=result_errors,
              response_class=FileResponse, summary="The result arrays of a finished job (npz)")
-    def job_result_npz(job_id: str) -> Response:
-        return FileResponse(service.result_file(job_id, "result.npz"),
+    def job_result_npz(job_id: str, owner: str = Depends(service.owner)) -> Response:
+        return FileResponse(service.result_file(job_id, "result.npz", owner),
                             media_type="application/zip", filename=f"{job_id}.npz")
 
-    @app.get("/v1/jobs/{job_id}/result.png", dependencies=v1, responses=result_errors,
+    @app.get("/v1/jobs/{job_id}/result.png", responses=result_errors,
              response_class=FileResponse, summary="The result picture of a finished job (PNG)")
-    def job_result_png(job_id: str) -> Response:
-        return FileResponse(service.result_file(job_id, "result.png"), media_type="image/png")
+    def job_result_png(job_id: str, owner: str = Depends(service.owner)) -> Response:
+        return FileResponse(service.result_file(job_id, "result.png", owner),
+                            media_type="image/png")

@@ -10,15 +10,37 @@ that can only be checked once the scene is loaded.
 from __future__ import annotations
 
 import json
+import math
+import re
 import time
 from pathlib import Path
-from typing import Any, Callable, Literal
+from typing import Annotated, Any, Callable, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Runner = Callable[[dict, Path, Callable[[float], None]], dict]
 
-Point = tuple[float, float, float]
+MAX_COORDINATE_M = 1e7
+Coordinate = Annotated[float, Field(ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M,
+                                    allow_inf_nan=False, description="[m]")]
+Point = tuple[Coordinate, Coordinate, Coordinate]
+Frequency = Annotated[float, Field(ge=1e6, le=1e12, allow_inf_nan=False,
+                                   description="Frequency [Hz], 1 MHz to 1 THz.")]
+STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
+"""Request models: no unknown field, no NaN or infinity in any number."""
+MAX_TIME_BINS = 10_000_000
+"""Most histogram bins of one optical impulse response (per pair and order)."""
+C0 = 299_792_458.0
+
+_ABSOLUTE_PATH = re.compile(r"(?<![\w.])/(?:[^\s'\"():,;]+/)+([^\s'\"():,;/]*)")
+
+
+def public_message(message: str, data_dir: str | Path | None = None) -> str:
+    """``message`` without server paths: every absolute path becomes its last part."""
+    text = str(message)
+    if data_dir is not None:
+        text = text.replace(str(Path(data_dir).resolve()), "").replace(str(data_dir), "")
+    return _ABSOLUTE_PATH.sub(lambda m: m.group(1) or "<path>", text)
 
 
 class JobInputError(ValueError):
@@ -28,7 +50,7 @@ class JobInputError(ValueError):
 class CoverageRequest(BaseModel):
     """A coverage-map job: the parameters of ``raypath coverage``, units in the names."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+    model_config = ConfigDict(**STRICT, json_schema_extra={"examples": [{
         "scene": "street_canyon", "tx": [-60.0, 0.0, 8.0], "frequency_hz": 3.5e9,
         "height_m": 1.5, "cell_m": 2.0, "max_reflections": 2}]})
 
@@ -37,10 +59,12 @@ class CoverageRequest(BaseModel):
     tx: Point | None = Field(None, description="Transmitter position [m].")
     transmitters: list[Point] | None = Field(None, description="Several transmitters [m].",
                                              max_length=16)
-    frequency_hz: float = Field(gt=0, le=1e12, description="Frequency [Hz].")
-    height_m: float = Field(1.5, description="Height of the receiver plane [m].")
-    cell_m: float = Field(1.0, gt=0, description="Cell size [m].")
-    bounds_m: tuple[float, float, float, float] | None = Field(
+    frequency_hz: Frequency
+    height_m: float = Field(1.5, ge=-1e5, le=1e5, description=(
+        "Height of the receiver plane [m], within the scene's height range (widened by "
+        "its height, at least 100 m)."))
+    cell_m: float = Field(1.0, ge=1e-3, le=1e5, description="Cell size [m], 1 mm to 100 km.")
+    bounds_m: tuple[Coordinate, Coordinate, Coordinate, Coordinate] | None = Field(
         None, description="[xmin, ymin, xmax, ymax] [m]; default: the scene's footprint.")
     max_reflections: int = Field(3, ge=0)
     max_diffractions: int = Field(0, ge=0, le=2, description=(
@@ -79,15 +103,21 @@ def check_coverage(req: CoverageRequest, settings, bounds_m: list[list[float]], 
     for k, p in enumerate(req.positions()):
         check_inside("tx" if req.tx is not None else f"transmitters[{k}]", p, bounds_m, ApiError)
     lo, hi = bounds_m
+    margin = max(100.0, hi[2] - lo[2])
+    if not lo[2] - margin <= req.height_m <= hi[2] + margin:
+        raise ApiError(422, f"height_m: {req.height_m:g} m is outside the scene's height range "
+                            f"[{lo[2]:g}, {hi[2]:g}] m widened by {margin:g} m")
     box = list(req.bounds_m) if req.bounds_m else [lo[0], lo[1], hi[0], hi[1]]
     if not (box[2] > box[0] and box[3] > box[1]):
-        raise ApiError(422, "bounds_m: need xmin < xmax and ymin < ymax")
-    cells = (-(-(box[2] - box[0]) // req.cell_m)) * (-(-(box[3] - box[1]) // req.cell_m))
+        raise ApiError(422, "bounds_m: need xmin < xmax and ymin < ymax [m]")
+    # counted in float (finite: coordinates and cell size are bounded) before any int()
+    cells = math.ceil((box[2] - box[0]) / req.cell_m) * math.ceil((box[3] - box[1]) / req.cell_m)
     if req.cell_average == "points":
         cells *= req.sub_samples ** 2
-    if cells > settings.max_cells:
-        raise ApiError(422, f"cell_m: the grid has {int(cells):,} points (cells x sub_samples^2), "
-                            f"over the limit of {settings.max_cells:,} (RAYPATH_MAX_CELLS)")
+    if not cells <= settings.max_cells:
+        raise ApiError(422, f"cell_m: the grid has {float(cells):.4g} points (cells x "
+                            f"sub_samples^2), over the limit of {settings.max_cells:,} "
+                            f"(RAYPATH_MAX_CELLS)")
     return {**req.model_dump(), "bounds_m": box, "transmitters": req.positions()}
 
 
@@ -150,7 +180,7 @@ def run_coverage(request: dict[str, Any], out_dir: Path, progress) -> dict[str, 
 class PathsRequest(BaseModel):
     """A paths request: the parameters of ``raypath paths``, units in the names."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+    model_config = ConfigDict(**STRICT, json_schema_extra={"examples": [{
         "scene": "street_canyon", "tx": [-60.0, 0.0, 8.0], "receivers": [[40.0, 2.0, 1.5]],
         "frequency_hz": 3.5e9, "max_reflections": 2}]})
 
@@ -158,7 +188,7 @@ class PathsRequest(BaseModel):
                        min_length=1, max_length=200)
     tx: Point = Field(description="Transmitter position [m].")
     receivers: list[Point] = Field(min_length=1, description="Receiver positions [m].")
-    frequency_hz: float = Field(gt=0, le=1e12, description="Frequency [Hz].")
+    frequency_hz: Frequency
     max_reflections: int = Field(3, ge=0)
     max_diffractions: int = Field(0, ge=0, le=2, description="Most edge diffractions per path.")
     max_transmissions: int = Field(0, ge=0)
@@ -230,7 +260,7 @@ def run_paths(request: dict[str, Any], out_dir: Path, progress) -> dict[str, flo
 class OpticalIrRequest(BaseModel):
     """An optical impulse-response job: the parameters of ``raypath ir``."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+    model_config = ConfigDict(**STRICT, json_schema_extra={"examples": [{
         "scene": "barry1993_a", "method": "receiver", "paths": 100000, "bounces": 5,
         "bin_width_s": 2e-10, "seed": 1}]})
 
@@ -245,25 +275,35 @@ class OpticalIrRequest(BaseModel):
     method: Literal["emitter", "receiver"] = "receiver"
     paths: int = Field(100_000, ge=1, description="Paths per source (emitter) or receiver.")
     bounces: int = Field(5, ge=0, le=100, description="Bounce budget K (orders 0..K).")
-    bin_width_s: float = Field(2e-10, gt=0, le=1e-6, description="Histogram bin width [s].")
+    bin_width_s: float = Field(2e-10, ge=1e-13, le=1e-6,
+                               description="Histogram bin width [s], 0.1 ps to 1 us.")
     seed: int | None = Field(None, ge=0)
     default_reflectance: float | None = Field(None, ge=0, le=1)
 
 
 def check_optical(req: OpticalIrRequest, settings, bounds_m, ApiError) -> dict:
+    """Limits that need the scene: path count, devices (parsed as the job will parse
+    them, positions inside the scene) and the histogram's size."""
+    from raypath.simulator.optical.setup import OpticalError, parse_receiver, parse_source
+
     if req.paths > settings.max_optical_paths:
         raise ApiError(422, f"paths: {req.paths:,} exceed the limit of "
                             f"{settings.max_optical_paths:,} (RAYPATH_MAX_OPTICAL_PATHS)")
-    for kind in ("sources", "receivers"):
+    for kind, parse in (("sources", parse_source), ("receivers", parse_receiver)):
         for k, spec in enumerate(getattr(req, kind) or []):
+            try:
+                device = parse(spec, k)
+            except OpticalError as exc:
+                raise ApiError(422, f"{kind}[{k}]: {exc}") from None
             if "position" in spec:
-                try:
-                    point = [float(x) for x in spec["position"]]
-                except (TypeError, ValueError):
-                    raise ApiError(422, f"{kind}[{k}].position: three numbers [m]") from None
-                if len(point) != 3:
-                    raise ApiError(422, f"{kind}[{k}].position: three numbers [m]")
-                check_inside(f"{kind}[{k}].position", point, bounds_m, ApiError)
+                check_inside(f"{kind}[{k}].position", device.position, bounds_m, ApiError)
+    lo, hi = bounds_m
+    diagonal = math.dist(lo, hi)
+    bins = (req.bounces + 2) * diagonal / C0 / req.bin_width_s
+    if not bins <= MAX_TIME_BINS:
+        raise ApiError(422, f"bin_width_s: {req.bin_width_s:g} s gives about {bins:.3g} bins over "
+                            f"{req.bounces} bounces in this scene, over {MAX_TIME_BINS:,}; use "
+                            f"wider bins [s]")
     return req.model_dump()
 
 

@@ -18,9 +18,11 @@ class SceneByName(BaseModel):
 
 
 class SceneInfo(BaseModel):
-    id: str = Field(description="Content hash of geometry and materials (SHA-256).")
+    id: str = Field(description="SHA-256 of everything that affects a result: an upload's "
+                                "format and bytes, or a named scene's name, file and geometry.")
     name: str
     source: str = Field(description="The shipped or Sionna name, or 'upload'.")
+    geometry_hash: str = Field(description="SHA-256 of geometry and materials only.")
     triangles: int
     faces: int
     wedges: int

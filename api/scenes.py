@@ -1,56 +1,149 @@
 """Scene registration for the service: uploads parsed as data, shipped and Sionna names.
 
-An uploaded scene is stored under a name the server chooses (its content hash and
-the declared format), never under a name taken from the request, and YAML/JSON
-uploads may only use inline primitives (boxes, quads): a ``mesh:`` entry would be
-a file path chosen by the client and is refused.
+No file is opened because a request named it:
+
+- a shipped name must be one of the package's scene index (:func:`shipped_scenes`),
+  and is loaded from the package's own folder;
+- ``sionna:NAME`` must be one of the scene names the installed sionna-rt ships
+  (letters, digits, ``_`` and ``-``: no path separators, no dots), checked against
+  the listing of that package's scene folder before anything is opened;
+- everything else is an upload, stored under a name the server chooses (its id and
+  the declared format). YAML/JSON uploads may only use inline primitives (boxes,
+  quads): a ``mesh:`` entry would be a file path chosen by the client and is refused.
+
+The heavy part (:func:`register_upload`, :func:`register_named`: parsing, building,
+the footprint) runs in a limited worker process (:meth:`WorkerPool.call`).
+
+A scene's id covers every byte that affects a result: for an upload, the SHA-256 of
+its format and bytes (geometry, materials, devices, the optical block); for a named
+scene, of its name, its file and the geometry hash. Identical uploads share one id;
+different files never do.
 """
 
 from __future__ import annotations
 
-import tempfile
+import hashlib
+import json
+import os
+import re
 from pathlib import Path
+from typing import Any
 
 from raypath.simulator.errors import SceneError
 from raypath.simulator.io.meshes import MESH_SUFFIXES
 from raypath.simulator.io.scene_file import SCENE_FILE_SUFFIXES, read_description
-from raypath.simulator.io.scenes import load_scene, shipped_scenes
-from raypath.simulator.scene.model import Scene
+from raypath.simulator.io.scenes import SCENES_DIR, load_scene, shipped_scenes, sionna_scene_dir
 
 UPLOAD_FORMATS = tuple(s.lstrip(".") for s in MESH_SUFFIXES + SCENE_FILE_SUFFIXES + (".xml",)
                        if s not in (".xml", ".gltf"))
 """Formats accepted as uploads (self-contained files: no XML or glTF, which reference others)."""
 
+_SIONNA_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_-]{0,99}$")
+_ID = re.compile(r"^[0-9a-f]{64}$")
+FOOTPRINT_TRIANGLES = 20_000
+"""Most roof triangles a stored footprint keeps."""
 
-def load_upload(data: bytes, fmt: str, folder: Path) -> tuple[Scene, Path]:
-    """Build a scene from uploaded bytes; store the file as ``<content hash>.<fmt>``.
 
+def is_scene_id(ref: str) -> bool:
+    return bool(_ID.match(ref))
+
+
+def sionna_scene_names() -> list[str]:
+    """Scene names the installed sionna-rt ships ([] when it is not installed)."""
+    try:
+        folder = sionna_scene_dir()
+    except SceneError:
+        return []
+    return sorted(p.name for p in folder.iterdir() if (p / f"{p.name}.xml").is_file())
+
+
+def named_scene_path(ref: str) -> Path:
+    """The package file behind a shipped name or ``sionna:NAME``; SceneError for any
+    other text. Checks the text against the names before touching a file by it."""
+    if ref.startswith("sionna:"):
+        name = ref.removeprefix("sionna:")
+        if not _SIONNA_NAME.match(name):
+            raise SceneError(f"sionna:NAME takes a scene name of letters, digits, '_' and '-', "
+                             f"not a path (got {ref[:80]!r})")
+        known = sionna_scene_names()
+        if name not in known:
+            raise SceneError(f"sionna-rt ships no scene {name!r}"
+                             + (f"; it ships: {', '.join(known)}" if known
+                                else " (sionna-rt is not installed on the server)"))
+        return sionna_scene_dir() / name / f"{name}.xml"
+    if ref in shipped_scenes():
+        for suffix in SCENE_FILE_SUFFIXES:
+            path = SCENES_DIR / f"{ref}{suffix}"
+            if path.is_file():
+                return path
+    raise SceneError(f"unknown scene {ref[:80]!r}: give a scene id from POST /v1/scenes, a "
+                     f"shipped scene ({', '.join(shipped_scenes())}) or sionna:NAME")
+
+
+def scene_record(scene, scene_id: str, source: str, file: str | None, size: int,
+                 folder: Path) -> dict[str, Any]:
+    """What the store keeps of a built scene; writes its footprint beside the files."""
+    from raypath.simulator.io.coverage_io import footprint_polygons
+    from raypath.simulator.io.files import write_atomic
+
+    summary = scene.summary()
+    info = {"id": scene_id, "name": scene.name, "source": source,
+            "geometry_hash": scene.content_hash, "triangles": summary["triangles"],
+            "faces": summary["faces"], "wedges": summary["wedges"],
+            "bounds_m": summary["bounds_m"],
+            "materials": [m["name"] for m in summary["materials"]],
+            "warnings": summary["warnings"]}
+    polys = footprint_polygons(scene, scene.bounds[0, 2] + 1e-6 * scene.scale)
+    footprint = {"bounds_m": scene.bounds.tolist(),
+                 "triangles": [[[round(float(x), 3), round(float(y), 3)] for x, y in p]
+                               for p in polys[:FOOTPRINT_TRIANGLES]]}
+    write_atomic(folder / f"{scene_id}.footprint.json", json.dumps(footprint).encode())
+    return {"id": scene_id, "name": scene.name, "source": source, "file": file,
+            "summary": info, "bytes": size}
+
+
+def register_upload(incoming: str, fmt: str, folder: str) -> dict[str, Any]:
+    """Parse an uploaded file (in a worker process) and store it as ``<id>.<fmt>``.
+
+    ``incoming`` is the server's own temporary file of the body; it is moved or removed.
     Nothing is stored when the upload is invalid (``SceneError``).
     """
-    fmt = fmt.lower().lstrip(".")
-    if fmt not in UPLOAD_FORMATS:
-        raise SceneError(f"unsupported upload format {fmt!r}; supported: {', '.join(UPLOAD_FORMATS)}")
-    folder.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=folder, prefix=".upload-") as tmp:
-        path = Path(tmp) / f"upload.{fmt}"
-        path.write_bytes(data)
+    incoming_path, folder_path = Path(incoming), Path(folder)
+    try:
+        fmt = fmt.lower().lstrip(".")
+        if fmt not in UPLOAD_FORMATS:
+            raise SceneError(f"unsupported upload format {fmt[:20]!r}; supported: "
+                             f"{', '.join(UPLOAD_FORMATS)}")
+        data = incoming_path.read_bytes()
+        scene_id = hashlib.sha256(b"raypath-upload-v1\0" + fmt.encode() + b"\0" + data
+                                  ).hexdigest()
+        staged = incoming_path.with_name(f"{incoming_path.name}.{fmt}")
+        os.replace(incoming_path, staged)
+        incoming_path = staged
         if f".{fmt}" in SCENE_FILE_SUFFIXES:
-            description = read_description(path)
+            try:
+                data.decode("utf-8")
+            except UnicodeDecodeError:
+                raise SceneError(f"a {fmt.upper()} scene must be UTF-8 text") from None
+            description = read_description(staged)
+            if not isinstance(description, dict):
+                raise SceneError(f"a {fmt.upper()} scene must be a mapping")
             if any(isinstance(o, dict) and "mesh" in o for o in description.get("objects") or []):
                 raise SceneError("uploaded scene descriptions may not reference mesh files; "
                                  "upload the mesh itself or use boxes and quads")
-        scene = load_scene(path)
-        final = folder / f"{scene.content_hash}.{fmt}"
-        if not final.exists():
-            path.replace(final)
-    return scene, final
+        scene = load_scene(staged)
+        final = folder_path / f"{scene_id}.{fmt}"
+        record = scene_record(scene, scene_id, "upload", str(final), len(data), folder_path)
+        os.replace(staged, final)
+        return record
+    finally:
+        incoming_path.unlink(missing_ok=True)
 
 
-def resolve_reference(ref: str, stored: dict | None) -> str:
-    """What ``load_scene`` should open for a request's ``scene`` field."""
-    if stored is not None:
-        return stored["file"] or stored["source"]
-    if ref.startswith("sionna:") or ref in shipped_scenes():
-        return ref
-    raise SceneError(f"unknown scene {ref!r}: give a scene id from POST /v1/scenes, a shipped "
-                     f"scene ({', '.join(shipped_scenes())}) or sionna:NAME")
+def register_named(ref: str, folder: str) -> dict[str, Any]:
+    """Load a shipped or Sionna scene by name (in a worker process) and describe it."""
+    path = named_scene_path(ref)
+    scene = load_scene(path)
+    h = hashlib.sha256(b"raypath-named-v1\0" + ref.encode() + b"\0"
+                       + scene.content_hash.encode() + b"\0" + path.read_bytes())
+    return scene_record(scene, h.hexdigest(), ref, str(path), 0, Path(folder))
