@@ -110,34 +110,39 @@ def register_upload(incoming: str, fmt: str, folder: str) -> dict[str, Any]:
     """
     incoming_path, folder_path = Path(incoming), Path(folder)
     try:
-        fmt = fmt.lower().lstrip(".")
-        if fmt not in UPLOAD_FORMATS:
-            raise SceneError(f"unsupported upload format {fmt[:20]!r}; supported: "
-                             f"{', '.join(UPLOAD_FORMATS)}")
-        data = incoming_path.read_bytes()
-        scene_id = hashlib.sha256(b"raypath-upload-v1\0" + fmt.encode() + b"\0" + data
-                                  ).hexdigest()
-        staged = incoming_path.with_name(f"{incoming_path.name}.{fmt}")
-        os.replace(incoming_path, staged)
-        incoming_path = staged
-        if f".{fmt}" in SCENE_FILE_SUFFIXES:
-            try:
-                data.decode("utf-8")
-            except UnicodeDecodeError:
-                raise SceneError(f"a {fmt.upper()} scene must be UTF-8 text") from None
-            description = read_description(staged)
-            if not isinstance(description, dict):
-                raise SceneError(f"a {fmt.upper()} scene must be a mapping")
-            if any(isinstance(o, dict) and "mesh" in o for o in description.get("objects") or []):
-                raise SceneError("uploaded scene descriptions may not reference mesh files; "
-                                 "upload the mesh itself or use boxes and quads")
-        scene = load_scene(staged)
-        final = folder_path / f"{scene_id}.{fmt}"
-        record = scene_record(scene, scene_id, "upload", str(final), len(data), folder_path)
-        os.replace(staged, final)
-        return record
+        return _register_upload(incoming_path, fmt.lower().lstrip("."), folder_path)
+    except SceneError as exc:  # the server's file names are not the client's business
+        text = re.sub(r"\.incoming-[0-9a-f]+(\.\w+)?(: )?", "", str(exc))
+        raise SceneError(text) from None
     finally:
-        incoming_path.unlink(missing_ok=True)
+        for leftover in incoming_path.parent.glob(f"{incoming_path.name}*"):
+            leftover.unlink(missing_ok=True)
+
+
+def _register_upload(incoming: Path, fmt: str, folder: Path) -> dict[str, Any]:
+    if fmt not in UPLOAD_FORMATS:
+        raise SceneError(f"unsupported upload format {fmt[:20]!r}; supported: "
+                         f"{', '.join(UPLOAD_FORMATS)}")
+    data = incoming.read_bytes()
+    scene_id = hashlib.sha256(b"raypath-upload-v1\0" + fmt.encode() + b"\0" + data).hexdigest()
+    staged = incoming.with_name(f"{incoming.name}.{fmt}")  # the loaders dispatch on suffix
+    os.replace(incoming, staged)
+    if f".{fmt}" in SCENE_FILE_SUFFIXES:
+        try:
+            data.decode("utf-8")
+        except UnicodeDecodeError:
+            raise SceneError(f"a {fmt.upper()} scene must be UTF-8 text") from None
+        description = read_description(staged)
+        if not isinstance(description, dict):
+            raise SceneError(f"a {fmt.upper()} scene must be a mapping")
+        if any(isinstance(o, dict) and "mesh" in o for o in description.get("objects") or []):
+            raise SceneError("uploaded scene descriptions may not reference mesh files; "
+                             "upload the mesh itself or use boxes and quads")
+    scene = load_scene(staged)
+    final = folder / f"{scene_id}.{fmt}"
+    record = scene_record(scene, scene_id, "upload", str(final), len(data), folder)
+    os.replace(staged, final)
+    return record
 
 
 def register_named(ref: str, folder: str) -> dict[str, Any]:

@@ -28,7 +28,6 @@ RAYPATH_JOB_MEMORY_BYTES            address space of one job or upload       8 G
 RAYPATH_JOB_CPU_S                   CPU time of one job (RLIMIT_CPU) [s]     7200
 RAYPATH_JOB_WALL_S                  wall time of one job [s]; also the       3600
                                     solvers' cost-estimate budget
-RAYPATH_JOB_MAX_FILE_BYTES          largest file a job writes (RLIMIT_FSIZE) 4 GiB
 RAYPATH_UPLOAD_WALL_S               wall time of parsing one upload [s]      300
 RAYPATH_MAX_SCENES                  uploaded scenes stored per key           100
 RAYPATH_MAX_SCENE_BYTES             bytes of uploaded scenes per key         1 GiB
@@ -89,7 +88,6 @@ class Settings:
     job_memory_bytes: int = 8 * GIB
     job_cpu_s: float = 7200.0
     job_wall_s: float = 3600.0
-    job_max_file_bytes: int = 4 * GIB
     upload_wall_s: float = 300.0
     max_scenes: int = 100
     max_scene_bytes: int = GIB

@@ -5,8 +5,8 @@ process, started from a fork server that has the solvers imported:
 
 - the process leads its own session (``setsid``), so it and any process it starts
   (coverage tile workers) form one group that is killed as a whole;
-- it runs under ``RLIMIT_AS`` (memory), ``RLIMIT_CPU`` and ``RLIMIT_FSIZE`` from the
-  settings, and the pool kills it past its wall-time limit; the solvers' cost
+- it runs under ``RLIMIT_AS`` (memory) and ``RLIMIT_CPU`` from the settings, and
+  the pool kills it past its wall-time limit; the solvers' cost
   estimates use the wall-time limit as their budget, so a run far over it is
   refused before its heavy stage starts;
 - its pid and start time are recorded in the store: a restarted server kills the
@@ -43,23 +43,22 @@ _DISK_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 
 @dataclass(frozen=True)
 class Limits:
-    """Limits of one job process: address space [bytes], CPU and wall time [s], largest
-    file [bytes]; ``None`` leaves a limit unset."""
+    """Limits of one job process: address space [bytes], CPU and wall time [s]; ``None``
+    (or 0 in the settings) leaves a limit unset."""
 
     memory_bytes: int | None = None
     cpu_s: float | None = None
     wall_s: float | None = None
-    file_bytes: int | None = None
 
     @classmethod
     def for_jobs(cls, settings) -> "Limits":
         return cls(settings.job_memory_bytes or None, settings.job_cpu_s or None,
-                   settings.job_wall_s or None, settings.job_max_file_bytes or None)
+                   settings.job_wall_s or None)
 
     @classmethod
     def for_uploads(cls, settings) -> "Limits":
         return cls(settings.job_memory_bytes or None, settings.upload_wall_s or None,
-                   settings.upload_wall_s or None, settings.job_max_file_bytes or None)
+                   settings.upload_wall_s or None)
 
 
 class CpuLimitExceeded(Exception):
@@ -74,9 +73,8 @@ def describe_limit_error(exc: BaseException, limits: Limits) -> str | None:
     if isinstance(exc, CpuLimitExceeded):
         return f"the job exceeded its CPU-time limit of {limits.cpu_s:g} s (RAYPATH_JOB_CPU_S)"
     if isinstance(exc, OSError) and exc.errno in _DISK_ERRNOS:
-        return ("the result could not be written: the server's disk is full or the file "
-                f"exceeds the limit of {_bytes(limits.file_bytes)} per file "
-                f"(RAYPATH_JOB_MAX_FILE_BYTES); nothing was kept")
+        return (f"the result could not be written: the server's disk is full or over its "
+                f"quota ({os.strerror(exc.errno)}); nothing was kept")
     return None
 
 
@@ -150,9 +148,6 @@ def enter_limits(limits: Limits, server: tuple[int, str | None] | None) -> None:
         soft = max(1, int(limits.cpu_s))
         resource.setrlimit(resource.RLIMIT_CPU, (soft, soft + 5))
         signal.signal(signal.SIGXCPU, _raise_cpu_limit)
-    if limits.file_bytes:
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limits.file_bytes, limits.file_bytes))
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes fail with EFBIG instead
     if limits.wall_s:
         budget = min(limits.wall_s, float(os.environ.get("RAYPATH_BUDGET_S") or "inf"))
         os.environ["RAYPATH_BUDGET_S"] = f"{budget:g}"
