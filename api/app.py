@@ -33,7 +33,7 @@ from raypath.api.auth import Keys
 from raypath.api.models import (ErrorBody, JobAccepted, JobStatus, MaterialInfo, SceneByName,
                                 SceneInfo)
 from raypath.api.scenes import (UPLOAD_FORMATS, is_scene_id, named_scene_path, register_named,
-                                register_upload)
+                                register_upload, sionna_scene_names)
 from raypath.api.settings import Settings
 from raypath.api.store import JobStore, QuotaError
 from raypath.api.workers import LimitedCallError, Limits, WorkerPool
@@ -208,6 +208,29 @@ ERRORS = {401: {"model": ErrorBody}, 404: {"model": ErrorBody}, 413: {"model": E
 """Error responses every /v1 endpoint documents."""
 
 
+def _links(**targets: dict) -> dict[str, Any]:
+    """OpenAPI links to the operations (by id) that take what a response returns."""
+    return {"links": {name: {"operationId": op, **spec} for name, (op, spec) in targets.items()}}
+
+
+JOB_LINKS = _links(
+    status=("get_job", {"parameters": {"job_id": "$response.body#/id"}}),
+    cancel=("delete_job", {"parameters": {"job_id": "$response.body#/id"}}),
+    result=("get_job_result", {"parameters": {"job_id": "$response.body#/id"}}),
+    result_npz=("get_job_result_npz", {"parameters": {"job_id": "$response.body#/id"}}),
+    result_png=("get_job_result_png", {"parameters": {"job_id": "$response.body#/id"}}))
+"""Links from a submission (202) to the job's status, cancellation and results."""
+
+SCENE_LINKS = _links(
+    details=("get_scene", {"parameters": {"scene_id": "$response.body#/id"}}),
+    footprint=("get_scene_footprint", {"parameters": {"scene_id": "$response.body#/id"}}),
+    forget=("delete_scene", {"parameters": {"scene_id": "$response.body#/id"}}),
+    coverage=("post_coverage", {"requestBody": {"scene": "$response.body#/id"}}),
+    paths=("post_paths", {"requestBody": {"scene": "$response.body#/id"}}),
+    optical_ir=("post_optical_ir", {"requestBody": {"scene": "$response.body#/id"}}))
+"""Links from a registered scene (201) to what takes its id."""
+
+
 def create_app(settings: Settings) -> FastAPI:
     """A service instance over ``settings.data_dir`` (created if missing)."""
     service = Service(settings)
@@ -259,7 +282,7 @@ def _add_basic_routes(app: FastAPI, service: Service, v1: list) -> None:
     """Liveness, the viewer page and the material library."""
     settings, store, pool = service.settings, service.store, service.pool
 
-    @app.get("/healthz", summary="Liveness (and, without API keys, the queue state)")
+    @app.get("/healthz", operation_id="healthz", summary="Liveness (and, without API keys, the queue state)")
     def healthz() -> dict[str, Any]:
         if service.keys.enabled:
             return {"status": "ok"}
@@ -271,7 +294,7 @@ def _add_basic_routes(app: FastAPI, service: Service, v1: list) -> None:
         page = importlib.resources.files("raypath.api").joinpath("static/index.html").read_text()
         return HTMLResponse(page)
 
-    @app.get("/v1/materials", dependencies=v1, responses=ERRORS,
+    @app.get("/v1/materials", dependencies=v1, responses=ERRORS, operation_id="materials",
              summary="The ITU-R P.2040-3 material library with validity ranges")
     def materials() -> list[MaterialInfo]:
         out = []
@@ -287,11 +310,11 @@ def _add_scene_routes(app: FastAPI, service: Service, v1: list) -> None:
     """Scene registration (upload or name), listing, details, footprints and release."""
     settings, store = service.settings, service.store
 
-    @app.post("/v1/scenes", status_code=201,
-              responses={**ERRORS, 429: {"model": ErrorBody}},
+    @app.post("/v1/scenes", status_code=201, operation_id="post_scene",
+              responses={**ERRORS, 429: {"model": ErrorBody}, 201: SCENE_LINKS},
               summary="Register a scene: upload a file, or name a shipped or Sionna scene",
               openapi_extra={"requestBody": {"content": {
-                  "application/json": {"schema": SceneByName.model_json_schema(),
+                  "application/json": {"schema": _scene_name_schema(),
                                        "example": {"name": "sionna:simple_street_canyon"}},
                   "application/octet-stream": {"schema": {"type": "string",
                                                           "format": "binary"}}}}})
@@ -334,7 +357,7 @@ def _add_scene_routes(app: FastAPI, service: Service, v1: list) -> None:
             raise ApiError(429, f"quota: {exc}") from None
         return SceneInfo(**record["summary"])
 
-    @app.get("/v1/scenes", dependencies=v1, responses=ERRORS,
+    @app.get("/v1/scenes", dependencies=v1, responses=ERRORS, operation_id="list_scenes",
              summary="Shipped scene names and the scenes this key registered")
     def list_scenes(owner: str = Depends(service.owner)) -> dict[str, Any]:
         return {"shipped": shipped_scenes(), "registered": store.list_scenes(owner)}
@@ -346,11 +369,12 @@ def _add_scene_routes(app: FastAPI, service: Service, v1: list) -> None:
             raise ApiError(404, f"no scene with id {shown}")
         return stored
 
-    @app.get("/v1/scenes/{scene_id}", responses=ERRORS, summary="A registered scene")
+    @app.get("/v1/scenes/{scene_id}", responses=ERRORS, summary="A registered scene",
+             operation_id="get_scene")
     def get_scene(scene_id: str, owner: str = Depends(service.owner)) -> SceneInfo:
         return SceneInfo(**stored_or_404(scene_id, owner)["summary"])
 
-    @app.delete("/v1/scenes/{scene_id}", responses=ERRORS,
+    @app.delete("/v1/scenes/{scene_id}", responses=ERRORS, operation_id="delete_scene",
                 summary="Forget an uploaded scene (its file goes once no job needs it)")
     def delete_scene(scene_id: str, owner: str = Depends(service.owner)) -> dict[str, Any]:
         stored = stored_or_404(scene_id, owner)
@@ -361,6 +385,7 @@ def _add_scene_routes(app: FastAPI, service: Service, v1: list) -> None:
         return {"id": scene_id, "deleted": True}
 
     @app.get("/v1/scenes/{scene_id}/footprint", responses=ERRORS,
+             operation_id="get_scene_footprint",
              summary="Top view of a registered scene: roof triangles [[x, y] x 3] [m]")
     def scene_footprint(scene_id: str, owner: str = Depends(service.owner)) -> Response:
         stored = stored_or_404(scene_id, owner)
@@ -369,6 +394,14 @@ def _add_scene_routes(app: FastAPI, service: Service, v1: list) -> None:
             raise ApiError(404, f"the stored footprint of scene {scene_id} is gone; register "
                                 f"the scene again")
         return Response(path.read_bytes(), media_type="application/json")
+
+
+def _scene_name_schema() -> dict[str, Any]:
+    """The JSON body of a registration by name, listing the names this server knows."""
+    schema = SceneByName.model_json_schema()
+    names = shipped_scenes() + [f"sionna:{n}" for n in sionna_scene_names()]
+    schema["properties"]["name"]["enum"] = names
+    return schema
 
 
 async def _read_json_body(request: Request, limit: int) -> bytes:
@@ -400,7 +433,8 @@ def _add_job_routes(app: FastAPI, service: Service) -> None:
     settings = service.settings
     submit_errors = {**ERRORS, 429: {"model": ErrorBody}}
 
-    @app.post("/v1/coverage", status_code=202, responses=submit_errors,
+    @app.post("/v1/coverage", status_code=202, operation_id="post_coverage",
+              responses={**submit_errors, 202: JOB_LINKS},
               summary="Submit a coverage-map job (poll GET /v1/jobs/{id})")
     async def post_coverage(req: job_kinds.CoverageRequest,
                             owner: str = Depends(service.owner)) -> JobAccepted:
@@ -409,7 +443,8 @@ def _add_job_routes(app: FastAPI, service: Service) -> None:
         return service.accepted(service.submit("coverage", {**request, "scene_load":
                                                             entry["load"]}, owner, entry["id"]))
 
-    @app.post("/v1/paths", responses={**submit_errors, 202: {"model": JobAccepted}},
+    @app.post("/v1/paths", operation_id="post_paths",
+              responses={**submit_errors, 202: {"model": JobAccepted, **JOB_LINKS}},
               summary="Paths: answered at once when a small request's job ends within "
                       "RAYPATH_SYNC_WAIT_S, else a job (202)")
     async def post_paths(req: job_kinds.PathsRequest,
@@ -431,7 +466,8 @@ def _add_job_routes(app: FastAPI, service: Service) -> None:
             raise ApiError(422, job["error"] or "the paths job failed")
         return accepted
 
-    @app.post("/v1/optical-ir", status_code=202, responses=submit_errors,
+    @app.post("/v1/optical-ir", status_code=202, operation_id="post_optical_ir",
+              responses={**submit_errors, 202: JOB_LINKS},
               summary="Submit an optical impulse-response job (Monte Carlo, per bounce order)")
     async def post_optical_ir(req: job_kinds.OpticalIrRequest,
                               owner: str = Depends(service.owner)) -> JobAccepted:
@@ -441,12 +477,12 @@ def _add_job_routes(app: FastAPI, service: Service) -> None:
                                                               entry["load"]}, owner,
                                                entry["id"]))
 
-    @app.get("/v1/jobs/{job_id}", responses=ERRORS,
+    @app.get("/v1/jobs/{job_id}", responses=ERRORS, operation_id="get_job",
              summary="State, progress (0-1), timings and error of a job")
     def get_job(job_id: str, owner: str = Depends(service.owner)) -> JobStatus:
         return service.status(service.job_or_404(job_id, owner))
 
-    @app.delete("/v1/jobs/{job_id}", responses=ERRORS,
+    @app.delete("/v1/jobs/{job_id}", responses=ERRORS, operation_id="delete_job",
                 summary="Cancel a queued or running job; delete a finished job and its results")
     def delete_job(job_id: str, owner: str = Depends(service.owner)) -> JobStatus:
         job = service.job_or_404(job_id, owner)
@@ -473,19 +509,21 @@ async def _wait_for(service: Service, job_id: str, wait_s: float) -> dict[str, A
 def _add_result_routes(app: FastAPI, service: Service) -> None:
     result_errors = {**ERRORS, 409: {"model": ErrorBody}}
 
-    @app.get("/v1/jobs/{job_id}/result", responses=result_errors,
+    @app.get("/v1/jobs/{job_id}/result", responses=result_errors, operation_id="get_job_result",
              summary="The result of a finished job (JSON)")
     def job_result(job_id: str, owner: str = Depends(service.owner)) -> Any:
         return Response(service.result_file(job_id, "result.json", owner).read_bytes(),
                         media_type="application/json")
 
     @app.get("/v1/jobs/{job_id}/result.npz", responses=result_errors,
+             operation_id="get_job_result_npz",
              response_class=FileResponse, summary="The result arrays of a finished job (npz)")
     def job_result_npz(job_id: str, owner: str = Depends(service.owner)) -> Response:
         return FileResponse(service.result_file(job_id, "result.npz", owner),
                             media_type="application/zip", filename=f"{job_id}.npz")
 
     @app.get("/v1/jobs/{job_id}/result.png", responses=result_errors,
+             operation_id="get_job_result_png",
              response_class=FileResponse, summary="The result picture of a finished job (PNG)")
     def job_result_png(job_id: str, owner: str = Depends(service.owner)) -> Response:
         return FileResponse(service.result_file(job_id, "result.png", owner),
