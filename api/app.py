@@ -165,7 +165,8 @@ class Service:
             except ApiError as exc:
                 raise ApiError(exc.status, f"scene: {exc.message}", exc.headers) from None
         return {"id": stored["id"], "load": stored["file"],
-                "bounds_m": stored["summary"]["bounds_m"]}
+                "bounds_m": stored["summary"]["bounds_m"],
+                "branching": stored["summary"].get("branching")}
 
     def submit(self, kind: str, request: dict[str, Any], owner: str, scene_id: str) -> str:
         try:
@@ -439,7 +440,8 @@ def _add_job_routes(app: FastAPI, service: Service) -> None:
     async def post_coverage(req: job_kinds.CoverageRequest,
                             owner: str = Depends(service.owner)) -> JobAccepted:
         entry = await service.scene_for_request(req.scene, owner)
-        request = job_kinds.check_coverage(req, settings, entry["bounds_m"], ApiError)
+        request = job_kinds.check_coverage(req, settings, entry["bounds_m"], ApiError,
+                                           entry["branching"])
         return service.accepted(service.submit("coverage", {**request, "scene_load":
                                                             entry["load"]}, owner, entry["id"]))
 
@@ -450,7 +452,8 @@ def _add_job_routes(app: FastAPI, service: Service) -> None:
     async def post_paths(req: job_kinds.PathsRequest,
                          owner: str = Depends(service.owner)) -> Any:
         entry = await service.scene_for_request(req.scene, owner)
-        request = {**job_kinds.check_paths(req, settings, entry["bounds_m"], ApiError),
+        request = {**job_kinds.check_paths(req, settings, entry["bounds_m"], ApiError,
+                                           entry["branching"]),
                    "scene_load": entry["load"]}
         job_id = service.submit("paths", request, owner, entry["id"])
         accepted = JSONResponse(service.accepted(job_id).model_dump(), status_code=202)

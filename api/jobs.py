@@ -93,8 +93,10 @@ class CoverageRequest(BaseModel):
         return [self.tx] if self.tx is not None else list(self.transmitters or [])
 
 
-def check_coverage(req: CoverageRequest, settings, bounds_m: list[list[float]], ApiError) -> dict:
-    """Limits that need the scene: positions inside it, grid size, orders."""
+def check_coverage(req: CoverageRequest, settings, bounds_m: list[list[float]], ApiError,
+                   branching: dict | None = None) -> dict:
+    """Limits that need the scene: positions inside it, grid size, orders, and the
+    a-priori cost (with the scene's ``branching``)."""
     check_orders(req, settings, ApiError)
     if req.max_diffractions > settings.max_coverage_diffractions:
         raise ApiError(422, f"max_diffractions: {req.max_diffractions} exceeds the limit of "
@@ -118,7 +120,47 @@ def check_coverage(req: CoverageRequest, settings, bounds_m: list[list[float]], 
         raise ApiError(422, f"cell_m: the grid has {float(cells):.4g} points (cells x "
                             f"sub_samples^2), over the limit of {settings.max_cells:,} "
                             f"(RAYPATH_MAX_CELLS)")
+    if branching is not None:
+        from raypath.simulator import budget
+
+        levels = _tree_levels(req, branching)
+        points = int(cells) * len(req.positions())
+        if req.cell_average == "area":
+            estimate = budget.area_cells(int(min(sum(levels), 1e18)), points)
+        else:
+            estimate = budget.tree_pairs(levels, points)
+        check_a_priori(estimate, levels, settings, ApiError)
     return {**req.model_dump(), "bounds_m": box, "transmitters": req.positions()}
+
+
+FAR_OVER = 100.0
+"""A request is refused before any job when its a-priori estimate exceeds this many
+times the job's wall-time limit, or its tree this many times the candidate cap (the
+estimate may be off by a factor of tens; the job's own projection is finer)."""
+
+
+def _tree_levels(req, branching: dict) -> list[float]:
+    from raypath.simulator.paths.cost_model import Branching, level_sizes
+
+    return level_sizes(Branching(**branching), req.max_reflections, req.max_transmissions,
+                       req.max_diffractions, req.max_depth)
+
+
+def check_a_priori(estimate, levels: list[float], settings, ApiError) -> None:
+    """422 when the a-priori tree or time is far over the limits (:data:`FAR_OVER`)."""
+    from raypath.simulator.paths.candidates import MAX_CANDIDATES
+
+    total = sum(levels)
+    if total > FAR_OVER * MAX_CANDIDATES:
+        raise ApiError(422, f"max_reflections, max_transmissions, max_diffractions, max_depth: "
+                            f"the path tree would have about {total:.2g} candidate sequences "
+                            f"in this scene (a-priori estimate), far over the limit of "
+                            f"{MAX_CANDIDATES:,}; lower the orders")
+    if settings.job_wall_s and estimate.seconds > FAR_OVER * settings.job_wall_s:
+        raise ApiError(422, f"the request would take about {estimate.seconds:.3g} s "
+                            f"({estimate.work}; a-priori estimate), far over the job limit of "
+                            f"{settings.job_wall_s:g} s (RAYPATH_JOB_WALL_S); lower the "
+                            f"orders, receivers or cells")
 
 
 def check_orders(req, settings, ApiError) -> None:
@@ -198,7 +240,9 @@ class PathsRequest(BaseModel):
         "luebbers", description="Lossy-wedge diffraction coefficient.")
 
 
-def check_paths(req: PathsRequest, settings, bounds_m: list[list[float]], ApiError) -> dict:
+def check_paths(req: PathsRequest, settings, bounds_m: list[list[float]], ApiError,
+                branching: dict | None = None) -> dict:
+    """Limits that need the scene: positions, receivers, orders, a-priori cost."""
     check_orders(req, settings, ApiError)
     if len(req.receivers) > settings.max_receivers:
         raise ApiError(422, f"receivers: {len(req.receivers):,} exceed the limit of "
@@ -206,6 +250,12 @@ def check_paths(req: PathsRequest, settings, bounds_m: list[list[float]], ApiErr
     check_inside("tx", req.tx, bounds_m, ApiError)
     for k, p in enumerate(req.receivers):
         check_inside(f"receivers[{k}]", p, bounds_m, ApiError)
+    if branching is not None:
+        from raypath.simulator import budget
+
+        levels = _tree_levels(req, branching)
+        check_a_priori(budget.tree_pairs(levels, len(req.receivers)), levels, settings,
+                       ApiError)
     return req.model_dump()
 
 

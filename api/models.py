@@ -29,6 +29,9 @@ class SceneInfo(BaseModel):
     bounds_m: list[list[float]] = Field(description="[[xmin, ymin, zmin], [xmax, ymax, zmax]] [m]")
     materials: list[str]
     warnings: list[str]
+    branching: dict[str, float] | None = Field(None, description=(
+        "Faces, wedges and the mean number of faces a face sees: the a-priori estimate "
+        "of a request's path tree."))
 
 
 class MaterialInfo(BaseModel):

@@ -12,7 +12,7 @@ No file is opened because a request named it:
   quads): a ``mesh:`` entry would be a file path chosen by the client and is refused.
 
 The heavy part (:func:`register_upload`, :func:`register_named`: parsing, building,
-the footprint) runs in a limited worker process (:meth:`WorkerPool.call`).
+the footprint, the tree-growth statistic of :mod:`raypath.simulator.paths.cost_model`) runs in a limited worker process (:meth:`WorkerPool.call`).
 
 A scene's id covers every byte that affects a result: for an upload, the SHA-256 of
 its format and bytes (geometry, materials, devices, the optical block); for a named
@@ -33,6 +33,7 @@ from raypath.simulator.errors import SceneError
 from raypath.simulator.io.meshes import MESH_SUFFIXES
 from raypath.simulator.io.scene_file import SCENE_FILE_SUFFIXES, read_description
 from raypath.simulator.io.scenes import SCENES_DIR, load_scene, shipped_scenes, sionna_scene_dir
+from raypath.simulator.paths.cost_model import measure_branching
 
 UPLOAD_FORMATS = tuple(s.lstrip(".") for s in MESH_SUFFIXES + SCENE_FILE_SUFFIXES + (".xml",)
                        if s not in (".xml", ".gltf"))
@@ -92,7 +93,8 @@ def scene_record(scene, scene_id: str, source: str, file: str | None, size: int,
             "faces": summary["faces"], "wedges": summary["wedges"],
             "bounds_m": summary["bounds_m"],
             "materials": [m["name"] for m in summary["materials"]],
-            "warnings": summary["warnings"]}
+            "warnings": summary["warnings"],
+            "branching": measure_branching(scene).as_dict()}
     polys = footprint_polygons(scene, scene.bounds[0, 2] + 1e-6 * scene.scale)
     footprint = {"bounds_m": scene.bounds.tolist(),
                  "triangles": [[[round(float(x), 3), round(float(y), 3)] for x, y in p]

@@ -118,6 +118,7 @@ def test_heavy_paths_request_is_refused_and_memory_stays_bounded(client, server)
 
     watcher = threading.Thread(target=watch)
     watcher.start()
+    jobs_before = client.get("/healthz").json()["jobs"]
     t0 = time.monotonic()
     try:
         r = client.post("/v1/paths", json=HEAVY_PATHS)
@@ -127,9 +128,20 @@ def test_heavy_paths_request_is_refused_and_memory_stays_bounded(client, server)
         watcher.join()
     assert r.status_code == 422, r.text
     assert "candidate sequences" in r.json()["detail"]
+    assert "a-priori estimate" in r.json()["detail"]
+    assert client.get("/healthz").json()["jobs"] == jobs_before  # refused before any job
     assert elapsed < 30
     assert peak[0] < 3 * 1024 ** 3 + 2 * 1024 ** 3  # job limit + the server itself
     assert client.get("/healthz").json()["status"] == "ok"
+
+
+def test_a_job_refuses_what_the_a_priori_estimate_lets_through(client):
+    # within 100x of the budget a priori, but the tree's own projection refuses it
+    r = client.post("/v1/paths", json={**HEAVY_PATHS, "max_reflections": 6,
+                                       "max_diffractions": 0, "max_transmissions": 0,
+                                       "max_depth": 6})
+    assert r.status_code == 422, r.text
+    assert "a-priori" not in r.json()["detail"]
 
 
 def test_small_paths_request_answers_at_once_through_a_job(client):
