@@ -186,14 +186,14 @@ def run_coverage(request: dict[str, Any], out_dir: Path, progress) -> dict[str, 
     from raypath.simulator.coverage.solver import CoverageSolver
     from raypath.simulator.coverage.grid import plane_grid
     from raypath.simulator.errors import RaypathError
-    from raypath.simulator.io.scenes import load_scene
+    from raypath.api.warm import job_scene
     from raypath.simulator.io.coverage_io import coverage_npz_bytes, coverage_png_bytes, summary
     from raypath.simulator.io.files import write_atomic
     from raypath.simulator.scene.checks import device_warnings
 
     t0 = time.perf_counter()
     try:
-        scene = load_scene(request["scene_load"])
+        scene = job_scene(request["scene_load"])
         grid = plane_grid(request["bounds_m"], request["height_m"], request["cell_m"])
         solver = CoverageSolver(max_num_reflections=request["max_reflections"],
                                 max_num_transmissions=request["max_transmissions"],
@@ -264,12 +264,12 @@ def compute_paths(request: dict[str, Any]):
     ``metadata["warnings"]`` also names devices inside buildings and receivers no path
     reaches."""
     from raypath.simulator.errors import RaypathError
-    from raypath.simulator.io.scenes import load_scene
+    from raypath.api.warm import job_scene
     from raypath.simulator.paths.solver import PathSolver
     from raypath.simulator.scene.checks import device_warnings, no_path_warnings
 
     try:
-        scene = load_scene(request["scene_load"])
+        scene = job_scene(request["scene_load"])
         solver = PathSolver(max_num_reflections=request["max_reflections"],
                             max_num_transmissions=request["max_transmissions"],
                             max_depth=request["max_depth"],
@@ -358,7 +358,7 @@ def check_optical(req: OpticalIrRequest, settings, bounds_m, ApiError) -> dict:
 
 
 def run_optical_ir(request: dict[str, Any], out_dir: Path, progress) -> dict[str, float]:
-    from raypath.simulator.io.scenes import load_scene
+    from raypath.api.warm import job_scene
     from raypath.simulator.io.files import write_atomic
     from raypath.simulator.io.optical_io import h_npz_bytes, plot_png_bytes, summary
     from raypath.simulator.optical.setup import (OpticalError, device_warnings, make_grid,
@@ -368,7 +368,7 @@ def run_optical_ir(request: dict[str, Any], out_dir: Path, progress) -> dict[str
 
     t0 = time.perf_counter()
     try:
-        scene = load_scene(request["scene_load"])
+        scene = job_scene(request["scene_load"])
         sources, receivers = scene_devices(scene)
         if request["sources"]:
             sources = [parse_source(s, k) for k, s in enumerate(request["sources"])]

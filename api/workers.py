@@ -247,9 +247,13 @@ class WorkerPool:
     """Runs queued jobs, at most ``workers`` at a time, each in a fresh limited process;
     also runs limited calls (upload parsing) and the retention sweep."""
 
-    PRELOAD = ["raypath.api.jobs", "raypath.api.scenes", "raypath.simulator.io.scenes",
+    PRELOAD = ["raypath.cli.app", "raypath.api.workers", "raypath.api.jobs",
+               "raypath.api.scenes", "raypath.simulator.io.scenes",
                "raypath.simulator.coverage.solver", "raypath.simulator.optical.montecarlo",
-               "raypath.simulator.io.coverage_io", "raypath.api.plotting"]
+               "raypath.simulator.io.coverage_io", "raypath.api.plotting", "raypath.api.warm"]
+    """Imported once in the fork server. Every process it starts re-runs the main module
+    (``raypath serve``: the CLI) and imports its target's module (this one), so those
+    come from the cache too; :mod:`raypath.api.warm` loads the kernels and scenes."""
 
     def __init__(self, store: JobStore, workers: int, limits: Limits | None = None,
                  upload_limits: Limits | None = None, retention_s: float | None = None,
@@ -338,6 +342,7 @@ class WorkerPool:
 
     def _loop(self) -> None:
         while not self._stop.is_set():
+            self._wake.clear()  # before the work: a wake-up during it is not lost
             self._reap()
             with self._lock:
                 while len(self._procs) < self.workers:
@@ -354,7 +359,6 @@ class WorkerPool:
                     self._procs[job["id"]] = (proc, job["attempt"], time.monotonic())
             self._sweep()
             self._wake.wait(timeout=0.1)
-            self._wake.clear()
 
     def _sweep(self) -> None:
         if self.retention_s is None or time.monotonic() - self._last_sweep < self.sweep_s:
