@@ -121,7 +121,7 @@ class Service:
         """``target(*args)`` in a limited process, at most ``workers`` at once; 429 when
         ``max_queue`` calls already wait, 422 when it fails on its input or a limit."""
         if self._parsing is None:
-            self._parsing = asyncio.Semaphore(self.settings.workers)
+            self._parsing = asyncio.Semaphore(max(1, self.settings.workers))
         if self._waiting >= self.settings.max_queue:
             raise ApiError(429, "too many scenes are being parsed; retry later",
                            headers={"Retry-After": str(self.settings.retry_after_s)})

@@ -65,13 +65,15 @@ class CpuLimitExceeded(Exception):
     """Raised in a job process by SIGXCPU (its soft CPU-time limit)."""
 
 
-def describe_limit_error(exc: BaseException, limits: Limits) -> str | None:
+def describe_limit_error(exc: BaseException, limits: Limits,
+                         subject: str = "the job") -> str | None:
     """The message for an exception caused by one of the limits, else None."""
     if isinstance(exc, MemoryError):
-        return (f"the job exceeded its memory limit of {_bytes(limits.memory_bytes)} "
+        return (f"{subject} exceeded its memory limit of {_bytes(limits.memory_bytes)} "
                 f"(RAYPATH_JOB_MEMORY_BYTES)")
     if isinstance(exc, CpuLimitExceeded):
-        return f"the job exceeded its CPU-time limit of {limits.cpu_s:g} s (RAYPATH_JOB_CPU_S)"
+        return (f"{subject} exceeded its CPU-time limit of {limits.cpu_s:g} s "
+                f"({'RAYPATH_UPLOAD_WALL_S' if subject != 'the job' else 'RAYPATH_JOB_CPU_S'})")
     if isinstance(exc, OSError) and exc.errno in _DISK_ERRNOS:
         return (f"the result could not be written: the server's disk is full or over its "
                 f"quota ({os.strerror(exc.errno)}); nothing was kept")
@@ -211,7 +213,7 @@ def _call_limited(limits: Limits, server, conn, target: Callable, args: tuple) -
     try:
         conn.send(("ok", target(*args)))
     except BaseException as exc:
-        limit = describe_limit_error(exc, limits)
+        limit = describe_limit_error(exc, limits, "parsing the upload")
         if limit is not None:
             conn.send(("error", limit, "limit"))
         elif isinstance(exc, (ValueError, UnicodeError)):  # SceneError is a ValueError

@@ -16,7 +16,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from references.api_server import Server
+from references.api_server import Server, process_rss
 
 COVERAGE = {"scene": "street_canyon", "tx": [-60.0, 0.0, 8.0], "frequency_hz": 3.5e9,
             "height_m": 1.5, "cell_m": 5.0, "max_reflections": 1}
@@ -69,28 +69,6 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-def _tree_rss(pid: int) -> int:
-    """RSS [bytes] of ``pid`` and all its descendants."""
-    children: dict[int, list[int]] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
-    total, todo = 0, [pid]
-    while todo:
-        p = todo.pop()
-        todo.extend(children.get(p, []))
-        try:
-            for line in Path(f"/proc/{p}/status").read_text().splitlines():
-                if line.startswith("VmRSS:"):
-                    total += int(line.split()[1]) * 1024
-        except OSError:
-            pass
-    return total
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     srv = Server(tmp_path_factory.mktemp("hostile"), env={
@@ -113,7 +91,7 @@ def test_heavy_paths_request_is_refused_and_memory_stays_bounded(client, server)
 
     def watch():
         while not done.is_set():
-            peak[0] = max(peak[0], _tree_rss(server.proc.pid))
+            peak[0] = max(peak[0], process_rss(server.proc.pid))
             time.sleep(0.05)
 
     watcher = threading.Thread(target=watch)

@@ -25,7 +25,12 @@ def serve(host: str = typer.Option("127.0.0.1", help="Address to listen on."),
     import uvicorn
 
     from raypath.api.app import create_app
-    from raypath.api.settings import Settings
+    from raypath.api.auth import KeysError
+    from raypath.api.settings import Settings, SettingsError
 
-    app = create_app(Settings.from_env(data_dir, workers=workers))
+    try:
+        app = create_app(Settings.from_env(data_dir, workers=workers))
+    except (SettingsError, KeysError, OSError) as exc:
+        err_console.print(f"[bold red]error:[/] {exc}", highlight=False)
+        raise typer.Exit(code=2) from None
     uvicorn.run(app, host=host, port=port, log_level="info")
