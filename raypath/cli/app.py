@@ -20,7 +20,8 @@ from typer import _click as click
 from typer.core import TyperCommand, TyperGroup
 from typer.exceptions import Abort
 
-from raypath.cli import cir, coverage, info, ir, paths, radar, serve, tunnel, visibility, wall
+from raypath.cli import (batch, cir, coverage, info, ir, paths, radar, serve, tunnel, visibility,
+                         wall)
 from raypath.cli.common import err_console
 
 
@@ -88,7 +89,8 @@ def _root() -> None:
 
 for _name, _module in (("info", info), ("paths", paths), ("coverage", coverage),
                        ("visibility", visibility), ("wall", wall), ("tunnel", tunnel),
-                       ("ir", ir), ("cir", cir), ("radar", radar), ("serve", serve)):
+                       ("ir", ir), ("cir", cir), ("radar", radar), ("batch", batch),
+                       ("serve", serve)):
     app.command(_name, cls=StrictCommand)(getattr(_module, _name))
 
 

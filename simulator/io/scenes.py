@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib.resources
 import importlib.util
 import os
+import threading
 from pathlib import Path
 
 from raypath.simulator.errors import SceneError
@@ -83,6 +84,41 @@ def load_scene(spec: str | os.PathLike, *, progress: Progress | None = None,
         unsupported format, unknown material, broken geometry, sizes over ``limits``).
     """
     path = resolve_scene(spec)
+    if _REMEMBERED is not None:
+        key = _memo_key(path, limits)
+        with _REMEMBERED_LOCK:
+            if key in _REMEMBERED:
+                return _REMEMBERED[key]
+        scene = _load(path, progress, limits)
+        with _REMEMBERED_LOCK:
+            _REMEMBERED[key] = scene
+            while len(_REMEMBERED) > _REMEMBERED_LIMIT[0]:
+                _REMEMBERED.pop(next(iter(_REMEMBERED)))
+        return scene
+    return _load(path, progress, limits)
+
+
+_REMEMBERED: dict | None = None
+_REMEMBERED_LIMIT = [8]
+_REMEMBERED_LOCK = threading.Lock()
+
+
+def remember_scenes(limit: int = 8) -> None:
+    """From now on, this process keeps the ``limit`` most recently loaded scenes, with the
+    structures built on them (faces, wedges, ray caster, ...), and serves a later
+    :func:`load_scene` of the same unchanged file from memory (batch workers)."""
+    global _REMEMBERED
+    _REMEMBERED_LIMIT[0] = max(1, int(limit))
+    if _REMEMBERED is None:
+        _REMEMBERED = {}
+
+
+def _memo_key(path: Path, limits: SceneLimits) -> tuple:
+    stat = path.stat()
+    return str(path.resolve()), stat.st_mtime_ns, stat.st_size, limits
+
+
+def _load(path: Path, progress: Progress | None, limits: SceneLimits) -> Scene:
     read_progress = build_progress = None
     if progress is not None:  # reading takes the first half of the bar, building the second
         read_progress = lambda stage, f: progress(stage, 0.5 * f)  # noqa: E731

@@ -1,0 +1,1 @@
+"""Batch jobs: job files and sweeps, executors (local processes, Dask), resumable runs."""
