@@ -164,6 +164,7 @@ def batch(jobs: Annotated[Path, typer.Argument(metavar="JOBS",
             records = run_batch(specs, folder, run_job,
                                 lambda s: to_argv(s, options[s.kind]), executor,
                                 str(jobs), update)
+        described = executor.describe()["executor"]
     finally:
         executor.close()
     counts: dict[str, int] = {}
@@ -174,7 +175,7 @@ def batch(jobs: Annotated[Path, typer.Argument(metavar="JOBS",
     report.say(f"{len(records)} jobs: " + ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))
                + f"; summary in {folder / 'summary.csv'}")
     report.finish(folder, jobs=len(records), counts=counts,
-                  executor=executor.describe()["executor"])
+                  executor=described)
     if counts.get("failed"):
         raise typer.Exit(code=1)
 

@@ -71,11 +71,13 @@ def read_job_file(path: str | Path) -> list[dict[str, Any]]:
     except (ValueError, yaml.YAMLError) as exc:
         raise JobFileError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'YAML'}: "
                            f"{' '.join(str(exc).split())}") from None
-    if not isinstance(data, dict) or "jobs" not in data:
+    if not isinstance(data, dict):
         raise JobFileError(f"{path}: expected a mapping with a top-level 'jobs' list")
     message = unknown_key_message(data, ("jobs",), f"{path}")
     if message:
         raise JobFileError(message)
+    if "jobs" not in data:
+        raise JobFileError(f"{path}: expected a mapping with a top-level 'jobs' list")
     if not isinstance(data["jobs"], list) or not data["jobs"]:
         raise JobFileError(f"{path}: 'jobs' must be a non-empty list")
     return data["jobs"]
@@ -96,7 +98,8 @@ def expand(entries: list[Any], options: Mapping[str, Mapping[str, str]],
     """Validate the entries and expand their sweeps into concrete jobs.
 
     ``options`` maps each kind to ``{option name: kind of value}`` where the kind is
-    "flag", "multiple" or "value" (from the kind's CLI command). Scene paths are made
+    "flag" (``--x/--no-x``), "switch" (``--x``), "multiple" or "value" (from the kind's
+    CLI command). Scene paths are made
     relative to ``base_dir`` (the job file's folder) when they name a file there.
     """
     jobs: list[JobSpec] = []
@@ -193,7 +196,7 @@ def _params(params: Any, allowed: Mapping[str, str], where: str, section: str) -
 
 def _value(value: Any, kind: str, where: str, field_name: str) -> Any:
     """A parameter value checked against its option's kind."""
-    if kind == "flag":
+    if kind in ("flag", "switch"):
         if not isinstance(value, bool):
             raise JobFileError(f"{where}.{field_name}: {value!r} must be true or false")
         return value
@@ -231,8 +234,9 @@ def to_argv(spec: JobSpec, options: Mapping[str, str]) -> list[str]:
     argv = [spec.scene]
     for name, value in sorted(spec.params.items()):
         kind = options.get(name, "value")
-        if kind == "flag":
-            argv.append(f"--{name}" if value else f"--no-{name}")
+        if kind in ("flag", "switch"):
+            if value or kind == "flag":  # a switch has no --no- form: off is its default
+                argv.append(f"--{name}" if value else f"--no-{name}")
             continue
         for item in (value if kind == "multiple" else [value]):
             argv.append(f"--{name}={_text(item)}")
