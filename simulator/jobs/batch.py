@@ -169,9 +169,10 @@ def publish(out: Path, folder: Path, files: dict[str, bytes], record: dict[str, 
         shutil.rmtree(staging, ignore_errors=True)
 
 
-def headline(summary: dict[str, Any]) -> dict[str, Any]:
+def headline(summary: dict[str, Any], files: dict[str, bytes] | None = None) -> dict[str, Any]:
     """Received power [W], mean path gain [dB], RMS delay spread [s] and an error
-    estimate from a command's ``summary.json`` (means over its links)."""
+    estimate from a command's ``summary.json`` (means over its links); a tunnel's mean
+    path gain comes from its ``axis_power.csv`` (power mean over the receivers)."""
     found: dict[str, list[float]] = {}
 
     def walk(node):
@@ -193,9 +194,14 @@ def headline(summary: dict[str, Any]) -> dict[str, Any]:
                 return sum(found[k]) / len(found[k])
         return None
 
+    gain_db = mean("mean_path_gain_db", "path_gain_db", "median")
+    axis = (files or {}).get("axis_power.csv")
+    if gain_db is None and axis:
+        rows = [line.split(",") for line in axis.decode().splitlines()[1:] if line]
+        gains = [10 ** (float(r[1]) / 10) for r in rows if math.isfinite(float(r[1]))]
+        gain_db = 10 * math.log10(sum(gains) / len(gains)) if gains else None
     return {"received_power_w": mean("total_power_w", "received_power_w"),
-            "mean_path_gain_db": mean("mean_path_gain_db", "path_gain_db", "median",
-                                      "axis_power_db"),
+            "mean_path_gain_db": gain_db,
             "rms_delay_spread_s": mean("rms_delay_spread_s"),
             "error_estimate": mean("dc_gain_stderr", "completeness")}
 
@@ -253,7 +259,7 @@ def run_batch(specs: list[JobSpec], out: Path, fn: Callable, argv_of: Callable[[
                 record.status, record.error = "failed", value["error"]
             else:
                 record.status = "done"
-                record.figures = headline(value.get("summary") or {})
+                record.figures = headline(value.get("summary") or {}, value["files"])
                 publish(out, record.folder, value["files"],
                         {"key": record.key, "status": "done", "job": record.spec.describe(),
                          "seconds": record.seconds, "figures": record.figures,
