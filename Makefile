@@ -12,7 +12,7 @@ export DRJIT_LIBLLVM_PATH ?= $(LLVM19)
 $(BIN)/.installed: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[api,dev,validation]'
+	$(BIN)/python -m pip install --quiet -e '.[api,dev,validation,distributed]'
 	@if [ ! -e $(LLVM19) ] || ! command -v chromedriver >/dev/null; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 	    (apt-get update -qq && apt-get install -y -qq libllvm19 chromium chromium-driver) >/dev/null \
