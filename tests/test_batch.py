@@ -267,3 +267,34 @@ def _dies_once(task, shared):
     except FileNotFoundError:
         return {"files": {"ok.txt": task["name"].encode()}, "summary": {}, "seconds": 0.0}
     os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_coverage_tiles_on_the_cluster_equal_the_one_piece_local_map(options, tmp_path,
+                                                                    cluster):
+    from raypath.cli.batch import combine_tiles
+
+    params = {"tx": [[-60, 0, 8], [40, 10, 6]], "frequency": 3.5e9, "cell": 3,
+              "max-reflections": 2}
+    whole = JobSpec("map", "coverage", "street_canyon", params)
+    tiled = JobSpec("map", "coverage", "street_canyon", params, tiles=4)
+    one = _run([whole], options, tmp_path / "one", LocalExecutor(1))
+    four = run_batch([tiled], tmp_path / "four", run_job, lambda s: to_argv(s, options[s.kind]),
+                     DaskExecutor(cluster[1]), combine=combine_tiles)
+    assert one[0].status == four[0].status == "done", (one[0].error, four[0].error)
+    a, b = _arrays(one[0].folder), _arrays(four[0].folder)
+    assert a.keys() == b.keys() and "coverage.npz:path_gain_db_per_tx" in a
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k
+    assert json.loads((four[0].folder / "summary.json").read_text())["tiles"] == 4
+    assert {p.name for p in four[0].folder.iterdir()} >= {"coverage.png", "best_server.png",
+                                                          "sinr.png", "job.log"}
+
+
+def test_tiles_are_refused_where_they_cannot_be_exact(options):
+    with pytest.raises(JobFileError, match="only coverage jobs split into tiles"):
+        _expand("jobs: [{kind: paths, scene: office, tiles: 2}]", options)
+    with pytest.raises(JobFileError, match="tiles: 0 must be an integer"):
+        _expand("jobs: [{kind: coverage, scene: office, tiles: 0}]", options)
+    r = subprocess.run([RAYPATH, "coverage", "office", "--tile", "0/2", "--cell-average", "area",
+                        "--out", "/tmp/never"], capture_output=True, text=True)
+    assert r.returncode == 2 and "only points cell averaging" in r.stderr

@@ -32,7 +32,7 @@ from raypath.cli.common import Report, err_console, out_folder, user_errors
 COMMANDS = {"optical-ir": "ir", "cir": "cir", "paths": "paths", "coverage": "coverage",
             "tunnel": "tunnel", "radar": "radar"}
 """Job kind -> the CLI command it runs."""
-RESERVED = ("out", "json", "help")
+RESERVED = ("out", "json", "help", "tile")
 """Options a job may not set (the batch chooses them)."""
 
 
@@ -78,6 +78,8 @@ def run_job(task: dict[str, Any], shared: dict[str, bytes] | None) -> dict[str, 
 
     remember_scenes()
     argv = list(task["argv"])
+    if task.get("tile"):
+        argv.append(f"--tile={task['tile']}")
     if shared is not None:
         argv[0] = str(_materialise(task["scene_hash"], shared, Path(argv[0]).name))
     with tempfile.TemporaryDirectory(prefix="raypath-job-") as tmp:
@@ -109,6 +111,28 @@ def run_job(task: dict[str, Any], shared: dict[str, bytes] | None) -> dict[str, 
         files["job.log"] = text.encode()
         summary = json.loads(files.get("summary.json", b"{}") or b"{}")
     return {"files": files, "summary": summary, "seconds": seconds}
+
+
+def combine_tiles(spec, values: list[dict[str, Any]]) -> dict[str, Any]:
+    """One coverage job's answer from its tiles (bands of rows, in order): the joined map
+    written as ``raypath coverage`` writes it (equal bit for bit to the map solved in one
+    piece), the tiles' logs one after the other."""
+    from raypath.simulator.io.coverage_io import join_rows, read_coverage_npz, write_coverage
+    from raypath.simulator.io.files import json_bytes
+    from raypath.simulator.io.scenes import load_scene
+
+    cmap = join_rows([read_coverage_npz(v["files"]["coverage.npz"]) for v in values])
+    names = values[0]["summary"].get("transmitter_names")
+    with tempfile.TemporaryDirectory(prefix="raypath-tiles-") as tmp:
+        write_coverage(cmap, Path(tmp), load_scene(spec.scene), transmitter_names=names)
+        files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir()) if p.is_file()}
+    summary = {**json.loads(files["summary.json"]), "command": "coverage",
+               "tiles": len(values), "transmitter_names": names,
+               "warnings": sorted({w for v in values for w in v["summary"].get("warnings", [])})}
+    files["summary.json"] = json_bytes(summary)
+    files["job.log"] = b"".join(f"--- tile {k}/{len(values)}\n".encode() + v["files"]["job.log"]
+                                for k, v in enumerate(values))
+    return {"files": files, "summary": summary}
 
 
 _MATERIALISED: dict[str, Path] = {}
@@ -163,7 +187,7 @@ def batch(jobs: Annotated[Path, typer.Argument(metavar="JOBS",
         with _progress(len(specs), as_json) as update:
             records = run_batch(specs, folder, run_job,
                                 lambda s: to_argv(s, options[s.kind]), executor,
-                                str(jobs), update)
+                                str(jobs), update, combine_tiles)
         described = executor.describe()["executor"]
     finally:
         executor.close()

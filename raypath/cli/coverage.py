@@ -16,9 +16,32 @@ from raypath.cli import options as opt
 from raypath.cli.common import (Report, check_number, load_scene_cli, out_folder, parse_frequency,
                                 parse_vector, progress_bar, user_errors)
 from raypath.cli.devices import transmitters
+from raypath.simulator.errors import RaypathError
 from raypath.simulator.scene.checks import device_warnings
 
 CELL_AVERAGES = ("points", "adaptive", "area")
+
+
+def tile_bounds(tile: str, rows: int) -> tuple[int, int]:
+    """Rows ``start, stop`` of band K of N (``"K/N"``) of a grid with ``rows`` rows."""
+    k_text, _, n_text = tile.partition("/")
+    try:
+        k, n = int(k_text), int(n_text)
+    except ValueError:
+        k, n = -1, 0
+    if not (n >= 1 and 0 <= k < n):
+        raise RaypathError(f"--tile {tile!r}: give K/N with 0 <= K < N")
+    if n > rows:
+        raise RaypathError(f"--tile {tile!r}: the grid has only {rows} rows")
+    return rows * k // n, rows * (k + 1) // n
+
+
+def _tile_rows(grid, tile: str, cell_average: str):
+    if cell_average != "points":
+        raise RaypathError(f"--tile: only points cell averaging splits into bands of rows "
+                           f"(got --cell-average {cell_average}; the adaptive and area methods "
+                           f"split their work across --workers instead)")
+    return grid.rows(*tile_bounds(tile, grid.shape[0]))
 
 
 def coverage(
@@ -51,6 +74,10 @@ def coverage(
         tx_power_dbm: Annotated[float, typer.Option(
             "--tx-power-dbm", help="Transmit power [dBm] (received power and SINR).")] = 0.0,
         workers: opt.Workers = 1,
+        tile: Annotated[str | None, typer.Option(
+            "--tile", metavar="K/N", help="Compute only band K of N (0-based) of the grid's "
+                                          "rows: one tile of a map split across batch "
+                                          "workers (points cell averaging).")] = None,
         budget: opt.Budget = None,
         out: Annotated[Path, typer.Option(
             "--out", metavar="DIR", help="Output folder (created).")] = Path("coverage-out"),
@@ -80,6 +107,8 @@ def coverage(
             lo, hi = loaded.bounds
             box = [lo[0], lo[1], hi[0], hi[1]]
         grid = plane_grid(box, height, cell)
+        if tile is not None:
+            grid = _tile_rows(grid, tile, cell_average)
         solver = CoverageSolver(max_num_reflections=max_reflections,
                                 max_num_transmissions=max_transmissions, max_depth=max_depth,
                                 pruning=pruning, surface_model=surface_model,

@@ -38,6 +38,17 @@ class Grid:
     def num_cells(self) -> int:
         return int(np.prod(self.shape))
 
+    def rows(self, start: int, stop: int) -> "Grid":
+        """The plane grid's rows ``start`` .. ``stop - 1`` (the same cell centres, bit for
+        bit: a band of a map computed apart, as batch tiles are)."""
+        if not len(self.x):
+            raise RaypathError("rows: only a plane grid has rows")
+        ny, nx = self.shape
+        if not 0 <= start < stop <= ny:
+            raise RaypathError(f"rows {start}:{stop}: the grid has rows 0:{ny}")
+        return Grid(points=self.points[start * nx:stop * nx], shape=(stop - start, nx), x=self.x,
+                    y=self.y[start:stop], height_m=self.height_m, cell_m=self.cell_m)
+
     def sub_points(self, k: int) -> FloatArray:
         """(num_cells, k*k, 3) points at the centres of each cell's k x k sub-cells."""
         return self.points[:, None, :] + self._sub_offsets(k)[None, :, :]

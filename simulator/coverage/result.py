@@ -17,6 +17,13 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 
+def canonical_types(types) -> tuple[str, ...]:
+    """Interaction strings in a fixed order (shortest first, then alphabetical), so a map's
+    ``path_types`` and ``strongest`` codes do not depend on the order cells were solved in
+    (a map joined from tiles equals the map solved in one piece)."""
+    return tuple(sorted(types, key=lambda t: (len(t), t)))
+
+
 @dataclass(frozen=True, eq=False)
 class CoverageMap:
     """A coverage map (immutable).

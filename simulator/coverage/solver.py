@@ -55,7 +55,7 @@ import numpy.typing as npt
 from raypath.simulator import budget
 from raypath.simulator.coverage import area as coverage_area
 from raypath.simulator.coverage.grid import Grid, point_grid
-from raypath.simulator.coverage.result import CoverageMap
+from raypath.simulator.coverage.result import CoverageMap, canonical_types
 from raypath.simulator.coverage.tasks import PAIR_CHUNK, pairs_task, points_task
 from raypath.simulator.coverage.tree import PathTree, path_tree
 from raypath.simulator.errors import RaypathError
@@ -530,13 +530,18 @@ class _Layers:
         with np.errstate(divide="ignore", invalid="ignore"):
             sinr = np.where(best >= 0, 10.0 * np.log10(signal / interference), -np.inf)
         shape, n_tx = grid.shape, len(txs)
+        types = canonical_types(self.types)
+        if types:
+            recode = np.empty(len(self.types), dtype=np.int64)
+            recode[[self.types[t] for t in types]] = np.arange(len(types))
+            strongest = np.where(strongest >= 0, recode[np.maximum(strongest, 0)], -1)
         return CoverageMap(
             grid=grid, frequency_hz=frequency_hz, transmitters=txs,
             path_gain_db=gain_db.reshape((n_tx,) + shape),
             rx_power_dbm=rx_dbm.reshape((n_tx,) + shape),
             num_paths=counts.reshape((n_tx,) + shape),
             strongest=strongest.reshape((n_tx,) + shape),
-            path_types=tuple(sorted(self.types, key=self.types.get)), mask=mask.reshape(shape),
+            path_types=types, mask=mask.reshape(shape),
             best_server=best.reshape(shape), sinr_db=sinr.reshape(shape), metadata=meta)
 
 

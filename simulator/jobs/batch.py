@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from raypath.simulator.io.files import json_bytes, write_atomic
-from raypath.simulator.jobs.executors import Executor
+from raypath.simulator.jobs.executors import Executor, Outcome
 from raypath.simulator.jobs.spec import JobSpec
 
 SEEDED_KINDS = ("optical-ir",)
@@ -130,7 +130,8 @@ def with_seed(spec: JobSpec, scene_hash: str, version: str) -> JobSpec:
     if spec.kind not in SEEDED_KINDS or "seed" in spec.params:
         return spec
     seed = int(job_key(spec, scene_hash, version), 16) % 2 ** 32
-    return JobSpec(spec.name, spec.kind, spec.scene, {**spec.params, "seed": seed}, spec.index)
+    return JobSpec(spec.name, spec.kind, spec.scene, {**spec.params, "seed": seed}, spec.index,
+                   spec.tiles)
 
 
 def is_complete(folder: Path, key: str) -> bool:
@@ -215,15 +216,18 @@ def reproducibility(executor: Executor, jobs_file: str | None) -> dict[str, Any]
 
 def run_batch(specs: list[JobSpec], out: Path, fn: Callable, argv_of: Callable[[JobSpec], list],
               executor: Executor, jobs_file: str | None = None,
-              on_update: Callable[[JobRecord, int, int], None] | None = None
-              ) -> list[JobRecord]:
+              on_update: Callable[[JobRecord, int, int], None] | None = None,
+              combine: Callable[[JobSpec, list[dict]], dict] | None = None) -> list[JobRecord]:
     """Run every job not already complete under ``out``; write ``summary.csv`` and
-    ``summary.json``. ``fn(task, shared)`` runs one job on a worker and returns
-    ``{"files": {name: bytes}, "summary": dict, "seconds": float}`` or raises."""
+    ``summary.json``. ``fn(task, shared)`` runs one task on a worker and returns
+    ``{"files": {name: bytes}, "summary": dict, "seconds": float}`` (or ``{"error": ...}``),
+    or raises. A job of ``tiles`` > 1 runs as that many tasks (``task["tile"]`` is
+    ``"K/N"``), joined by ``combine(spec, values)`` into one such answer."""
     out = Path(out)
     version = raypath_version()
-    records, tasks, shared, todo = [], [], [], []
+    records, tasks, shared, owner = [], [], [], []
     scenes: dict[str, tuple[str, Any]] = {}
+    ships = getattr(executor, "name", "") == "dask"
     for spec in specs:
         if spec.scene not in scenes:
             scenes[spec.scene] = scene_files(spec.scene)
@@ -237,34 +241,46 @@ def run_batch(specs: list[JobSpec], out: Path, fn: Callable, argv_of: Callable[[
             record.status, record.seconds = "skipped", saved.get("seconds")
             record.figures = saved.get("figures", {})
             continue
-        ships = getattr(executor, "name", "") == "dask"
-        tasks.append({"name": spec.name, "kind": spec.kind, "argv": argv_of(spec),
-                      "scene_hash": scene_hash})
-        shared.append(files if ships else None)
-        todo.append(record)
-    done = len(records) - len(todo)
+        for k in range(spec.tiles):
+            task = {"name": spec.name, "kind": spec.kind, "argv": argv_of(spec),
+                    "scene_hash": scene_hash}
+            if spec.tiles > 1:
+                task["tile"] = f"{k}/{spec.tiles}"
+            tasks.append(task)
+            shared.append(files if ships else None)
+            owner.append((len(records) - 1, k))
+    done = sum(r.status == "skipped" for r in records)
     if on_update is not None:
         for r in records:
             if r.status == "skipped":
                 on_update(r, done, len(records))
+    parts: dict[int, dict[int, Any]] = {}
     t0 = time.perf_counter()
     for i, outcome in executor.run(fn, tasks, shared):
-        record = todo[i]
+        j, k = owner[i]
+        record = records[j]
+        if record.status == "failed":
+            continue  # another tile of it failed already
+        if outcome.error is None and outcome.value.get("error"):
+            outcome = Outcome(error=outcome.value["error"], attempts=outcome.attempts)
         if outcome.error is not None:
             record.status, record.error = "failed", outcome.error
         else:
-            value = outcome.value
-            record.seconds = value.get("seconds")
-            if value.get("error"):
-                record.status, record.error = "failed", value["error"]
-            else:
-                record.status = "done"
-                record.figures = headline(value.get("summary") or {}, value["files"])
-                publish(out, record.folder, value["files"],
-                        {"key": record.key, "status": "done", "job": record.spec.describe(),
-                         "seconds": record.seconds, "figures": record.figures,
-                         "attempts": outcome.attempts,
-                         "reproducibility": reproducibility(executor, jobs_file)})
+            parts.setdefault(j, {})[k] = outcome
+            if len(parts[j]) < record.spec.tiles:
+                continue
+            done_parts = parts.pop(j)
+            pieces = [done_parts[n] for n in range(record.spec.tiles)]
+            value = pieces[0].value if record.spec.tiles == 1 else \
+                combine(record.spec, [p.value for p in pieces])
+            record.seconds = sum(p.value.get("seconds") or 0.0 for p in pieces)
+            record.status = "done"
+            record.figures = headline(value.get("summary") or {}, value["files"])
+            publish(out, record.folder, value["files"],
+                    {"key": record.key, "status": "done", "job": record.spec.describe(),
+                     "seconds": record.seconds, "figures": record.figures,
+                     "attempts": max(p.attempts for p in pieces),
+                     "reproducibility": reproducibility(executor, jobs_file)})
         done += 1
         if on_update is not None:
             on_update(record, done, len(records))

@@ -8,6 +8,7 @@ A job file (YAML or JSON) is a mapping with a top-level ``jobs`` list. Each entr
       params:                    # the options of the kind's CLI command, without "--"
         paths: 20000             # ("max-reflections" or "max_reflections")
         seed: 1
+      tiles: 4                   # optional (coverage): split the map into 4 tasks
       sweep:                     # optional: lists of values, expanded into jobs
         mode: product            # product (default: every combination) or zip
         params:
@@ -31,7 +32,9 @@ from typing import Any, Mapping
 from raypath.physics.keys import unknown_key_message
 from raypath.simulator.errors import RaypathError
 
-ENTRY_KEYS = ("name", "kind", "scene", "params", "sweep")
+ENTRY_KEYS = ("name", "kind", "scene", "params", "sweep", "tiles")
+TILED_KINDS = ("coverage",)
+"""Kinds whose one job may be split into ``tiles`` tasks (bands of grid rows)."""
 SWEEP_KEYS = ("mode", "params")
 MAX_JOBS = 100_000
 """Most jobs one file may expand to."""
@@ -51,10 +54,12 @@ class JobSpec:
     params: dict[str, Any] = field(default_factory=dict)
     index: int = 0
     """Position of the entry in the file (jobs of one sweep share it)."""
+    tiles: int = 1
+    """Tasks the job is split into (coverage: bands of grid rows, joined bit for bit)."""
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "kind": self.kind, "scene": self.scene,
-                "params": self.params}
+                "params": self.params, "tiles": self.tiles}
 
 
 def read_job_file(path: str | Path) -> list[dict[str, Any]]:
@@ -141,6 +146,12 @@ def expand(entries: list[Any], options: Mapping[str, Mapping[str, str]],
         if "scene" not in entry and "scene" not in axes:
             raise JobFileError(f"{where}: no scene (give scene: FILE, a shipped name or "
                                f"sionna:NAME)")
+        tiles = entry.get("tiles", 1)
+        if not isinstance(tiles, int) or isinstance(tiles, bool) or not 1 <= tiles <= 4096:
+            raise JobFileError(f"{where}.tiles: {tiles!r} must be an integer from 1 to 4096")
+        if tiles > 1 and kind not in TILED_KINDS:
+            raise JobFileError(f"{where}.tiles: only {', '.join(TILED_KINDS)} jobs split into "
+                               f"tiles")
         combos = _combinations(axes, mode, where)
         base_name = str(entry.get("name") or f"{kind}-{index}")
         for k, combo in enumerate(combos):
@@ -149,7 +160,8 @@ def expand(entries: list[Any], options: Mapping[str, Mapping[str, str]],
             if name in names:
                 raise JobFileError(f"{where}: job name {name!r} is used twice")
             names.add(name)
-            jobs.append(JobSpec(name, kind, _scene(scene, base_dir), {**params, **combo}, index))
+            jobs.append(JobSpec(name, kind, _scene(scene, base_dir), {**params, **combo}, index,
+                                tiles))
             if len(jobs) > MAX_JOBS:
                 raise JobFileError(f"the job file expands to more than {MAX_JOBS:,} jobs")
     return jobs
