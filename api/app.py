@@ -103,9 +103,17 @@ class Service:
         self.settings = settings
         self.keys = Keys(settings.api_key, settings.api_keys_file)
         self.store = JobStore(settings.data_dir)
-        self.pool = WorkerPool(self.store, settings.workers, Limits.for_jobs(settings),
-                               Limits.for_uploads(settings), retention_s=settings.retention_s,
-                               sweep_s=settings.sweep_s)
+        if settings.scheduler:
+            from raypath.api.cluster import ClusterPool
+
+            self.pool = ClusterPool(self.store, settings.scheduler,
+                                    settings.workers if settings.workers > 1 else None,
+                                    Limits.for_jobs(settings), Limits.for_uploads(settings),
+                                    retention_s=settings.retention_s, sweep_s=settings.sweep_s)
+        else:
+            self.pool = WorkerPool(self.store, settings.workers, Limits.for_jobs(settings),
+                                   Limits.for_uploads(settings),
+                                   retention_s=settings.retention_s, sweep_s=settings.sweep_s)
         self.scenes_dir = settings.data_dir / "scenes"
         self._parsing: asyncio.Semaphore | None = None
         self._waiting = 0
@@ -288,7 +296,8 @@ def _add_basic_routes(app: FastAPI, service: Service, v1: list) -> None:
         if service.keys.enabled:
             return {"status": "ok"}
         return {"status": "ok", "jobs": store.counts(), "running": pool.running(),
-                "workers": settings.workers, "kinds": sorted(job_kinds.RUNNERS)}
+                "workers": pool.workers, "kinds": sorted(job_kinds.RUNNERS),
+                "executor": "dask" if settings.scheduler else "local"}
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     def index() -> HTMLResponse:

@@ -10,7 +10,11 @@ RAYPATH_API_KEY                     if set, every /v1 request needs the      uns
 RAYPATH_API_KEYS_FILE               multi-key mode: a file of ``NAME KEY``   unset
                                     lines; each key sees only its own jobs
                                     and uploaded scenes
-RAYPATH_WORKERS                     jobs running at once (processes)         1
+RAYPATH_SCHEDULER                   run the jobs on this Dask scheduler      unset
+                                    (tcp://HOST:PORT) instead of local
+                                    processes
+RAYPATH_WORKERS                     jobs running at once (processes; on a    1 (cluster:
+                                    cluster: tasks)                          its threads)
 RAYPATH_MAX_QUEUE                   queued jobs before 429 Too Many Requests 8
 RAYPATH_MAX_QUEUE_PER_KEY           queued jobs of one key before 429        max queue
 RAYPATH_MAX_UPLOAD_BYTES            largest scene upload (413 above it)      50 MiB
@@ -73,6 +77,7 @@ class Settings:
     data_dir: Path = Path("raypath-data")
     api_key: str | None = None
     api_keys_file: Path | None = None
+    scheduler: str | None = None
     workers: int = 1
     max_queue: int = 8
     max_queue_per_key: int | None = None
@@ -106,10 +111,10 @@ class Settings:
             if f.name == "data_dir":
                 continue
             var = "RAYPATH_" + f.name.upper()
-            if f.name in ("api_key", "api_keys_file"):
+            if f.name in ("api_key", "api_keys_file", "scheduler"):
                 text = os.environ.get(var)
                 if text:
-                    values[f.name] = text if f.name == "api_key" else Path(text)
+                    values[f.name] = Path(text) if f.name == "api_keys_file" else text
                 continue
             cast = float if f.type in ("float", "float | None") else int
             value = _number(var, None, cast)

@@ -298,7 +298,7 @@ class WorkerPool:
 
     def running(self) -> int:
         with self._lock:
-            return len(self._procs)
+            return self.running_unlocked()
 
     def cancel(self, job_id: str) -> bool:
         """Cancel a queued or running job; False if it had already ended."""
@@ -347,20 +347,27 @@ class WorkerPool:
             self._wake.clear()  # before the work: a wake-up during it is not lost
             self._reap()
             with self._lock:
-                while len(self._procs) < self.workers:
+                while self.running_unlocked() < self.workers:
                     job = self.store.claim_next()
                     if job is None:
                         break
-                    proc = self._ctx.Process(
-                        target=run_job, daemon=True,
-                        args=(str(self.store.data_dir), job["id"], job["attempt"], self.limits,
-                              self._server))
-                    proc.start()
-                    self.store.set_process(job["id"], job["attempt"], proc.pid,
-                                           process_start_time(proc.pid))
-                    self._procs[job["id"]] = (proc, job["attempt"], time.monotonic())
+                    self._launch(job)
             self._sweep()
             self._wake.wait(timeout=0.1)
+
+    def running_unlocked(self) -> int:
+        return len(self._procs)
+
+    def _launch(self, job: dict[str, Any]) -> None:
+        """Start a claimed job in a fresh limited process (under the lock)."""
+        proc = self._ctx.Process(
+            target=run_job, daemon=True,
+            args=(str(self.store.data_dir), job["id"], job["attempt"], self.limits,
+                  self._server))
+        proc.start()
+        self.store.set_process(job["id"], job["attempt"], proc.pid,
+                               process_start_time(proc.pid))
+        self._procs[job["id"]] = (proc, job["attempt"], time.monotonic())
 
     def _sweep(self) -> None:
         if self.retention_s is None or time.monotonic() - self._last_sweep < self.sweep_s:
