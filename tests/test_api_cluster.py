@@ -48,7 +48,7 @@ def _results(url: str) -> dict:
                                              "seed": 3}).json()
         assert _wait(c, job["id"])["state"] == "done", c.get(f"/v1/jobs/{job['id']}").json()
         with np.load(io.BytesIO(c.get(f"/v1/jobs/{job['id']}/result.npz").content)) as z:
-            out["optical"] = {k: z[k] for k in z.files if not k.startswith("metadata")}
+            out["optical"] = {k: z[k] for k in z.files if k not in ("seconds", "metadata")}
         slow = c.post("/v1/coverage", json={**COVERAGE, "cell_m": 0.4, "max_reflections": 3})
         assert c.delete(f"/v1/jobs/{slow.json()['id']}").json()["state"] == "cancelled"
         out["health"] = c.get("/healthz").json()

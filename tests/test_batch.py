@@ -142,7 +142,7 @@ def _arrays(folder: Path) -> dict:
         if path.suffix == ".npz":
             with np.load(path) as data:
                 for k in data.files:
-                    if not k.startswith("metadata"):
+                    if not k.startswith("metadata") and k != "seconds":
                         out[f"{rel}:{k}"] = data[k]
         elif path.suffix == ".csv" and "summary" not in path.name:
             out[rel] = path.read_text()
@@ -218,11 +218,13 @@ def test_rerun_skips_complete_jobs_and_redoes_a_truncated_one(options, tmp_path)
     first = _run(specs, options, tmp_path, LocalExecutor(2))
     assert [r.status for r in first] == ["done"] * 3
     h = first[1].folder / "h.npz"
-    original = h.read_bytes()
-    h.write_bytes(original[: len(original) // 2])  # a truncated result
+    original = _arrays(first[1].folder)
+    h.write_bytes(h.read_bytes()[: h.stat().st_size // 2])  # a truncated result
     second = _run(specs, options, tmp_path, LocalExecutor(2))
     assert [r.status for r in second] == ["skipped", "done", "skipped"]
-    assert h.read_bytes() == original  # redone, same seed, same bytes
+    again = _arrays(first[1].folder)  # redone, same seed: the same arrays
+    assert again.keys() == original.keys()
+    assert all(np.array_equal(again[k], original[k]) for k in original)
     assert not list((tmp_path / ".staging").iterdir())
 
 
@@ -291,10 +293,36 @@ def test_coverage_tiles_on_the_cluster_equal_the_one_piece_local_map(options, tm
 
 
 def test_tiles_are_refused_where_they_cannot_be_exact(options):
-    with pytest.raises(JobFileError, match="only coverage jobs split into tiles"):
+    with pytest.raises(JobFileError, match="only coverage, optical-ir jobs split into tiles"):
         _expand("jobs: [{kind: paths, scene: office, tiles: 2}]", options)
     with pytest.raises(JobFileError, match="tiles: 0 must be an integer"):
         _expand("jobs: [{kind: coverage, scene: office, tiles: 0}]", options)
     r = subprocess.run([RAYPATH, "coverage", "office", "--tile", "0/2", "--cell-average", "area",
                         "--out", "/tmp/never"], capture_output=True, text=True)
     assert r.returncode == 2 and "only points cell averaging" in r.stderr
+
+
+def test_an_optical_run_in_batches_agrees_with_one_run_and_repeats_exactly(options, tmp_path,
+                                                                          cluster):
+    from raypath.cli.batch import combine_tiles
+
+    params = {"paths": 40000, "bounces": 3, "seed": 5}
+    one = _run([JobSpec("ir", "optical-ir", "barry1993_a", params)], options, tmp_path / "one",
+               LocalExecutor(1))[0]
+    split = JobSpec("ir", "optical-ir", "barry1993_a", params, tiles=4)
+    runs = [run_batch([split], tmp_path / out, run_job, lambda s: to_argv(s, options[s.kind]),
+                      executor, combine=combine_tiles)[0]
+            for out, executor in (("dask", DaskExecutor(cluster[1])), ("local", LocalExecutor(2)))]
+    assert all(r.status == "done" for r in runs), [r.error for r in runs]
+    a, b = (np.load(r.folder / "h.npz") for r in runs)
+    for k in ("h", "h_stderr", "power_w", "power_stderr_w"):
+        assert np.array_equal(a[k], b[k]), k  # same seed and tiling: the same bytes
+    assert int(a["paths"]) == 40000
+    whole = np.load(one.folder / "h.npz")
+    p1, p4 = whole["power_w"].sum(axis=2), a["power_w"].sum(axis=2)
+    sigma = np.hypot(whole["total_stderr_w"], a["total_stderr_w"])
+    assert np.all(np.abs(p1 - p4) < 4 * sigma)  # within the stated standard errors
+    assert np.allclose(a["total_stderr_w"], whole["total_stderr_w"], rtol=0.3)
+    assert np.array_equal(a["power_w"][..., 0], whole["power_w"][..., 0])  # exact LOS kept
+    summary = json.loads((runs[0].folder / "summary.json").read_text())
+    assert summary["tiles"] == 4 and summary["seed"] == 5

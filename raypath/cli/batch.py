@@ -32,7 +32,7 @@ from raypath.cli.common import Report, err_console, out_folder, user_errors
 COMMANDS = {"optical-ir": "ir", "cir": "cir", "paths": "paths", "coverage": "coverage",
             "tunnel": "tunnel", "radar": "radar"}
 """Job kind -> the CLI command it runs."""
-RESERVED = ("out", "json", "help", "tile")
+RESERVED = ("out", "json", "help", "tile", "batch")
 """Options a job may not set (the batch chooses them)."""
 
 
@@ -79,7 +79,7 @@ def run_job(task: dict[str, Any], shared: dict[str, bytes] | None) -> dict[str, 
     remember_scenes()
     argv = list(task["argv"])
     if task.get("tile"):
-        argv.append(f"--tile={task['tile']}")
+        argv.append(f"--{'batch' if task['kind'] == 'optical-ir' else 'tile'}={task['tile']}")
     if shared is not None:
         argv[0] = str(_materialise(task["scene_hash"], shared, Path(argv[0]).name))
     with tempfile.TemporaryDirectory(prefix="raypath-job-") as tmp:
@@ -114,25 +114,49 @@ def run_job(task: dict[str, Any], shared: dict[str, bytes] | None) -> dict[str, 
 
 
 def combine_tiles(spec, values: list[dict[str, Any]]) -> dict[str, Any]:
-    """One coverage job's answer from its tiles (bands of rows, in order): the joined map
-    written as ``raypath coverage`` writes it (equal bit for bit to the map solved in one
-    piece), the tiles' logs one after the other."""
-    from raypath.simulator.io.coverage_io import join_rows, read_coverage_npz, write_coverage
+    """One job's answer from its tiles, in order, written as the job's command writes it:
+    a coverage map joined from its bands of rows (equal bit for bit to the map solved in
+    one piece), an optical run merged from its batches of paths (independent runs). The
+    tiles' logs follow one another in ``job.log``."""
     from raypath.simulator.io.files import json_bytes
-    from raypath.simulator.io.scenes import load_scene
 
-    cmap = join_rows([read_coverage_npz(v["files"]["coverage.npz"]) for v in values])
-    names = values[0]["summary"].get("transmitter_names")
     with tempfile.TemporaryDirectory(prefix="raypath-tiles-") as tmp:
-        write_coverage(cmap, Path(tmp), load_scene(spec.scene), transmitter_names=names)
+        if spec.kind == "coverage":
+            extra = _join_coverage(spec, values, Path(tmp))
+        else:
+            extra = _merge_optical(values, Path(tmp))
         files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir()) if p.is_file()}
-    summary = {**json.loads(files["summary.json"]), "command": "coverage",
-               "tiles": len(values), "transmitter_names": names,
-               "warnings": sorted({w for v in values for w in v["summary"].get("warnings", [])})}
+    summary = {**json.loads(files["summary.json"]), "command": values[0]["summary"].get(
+        "command"), "tiles": len(values), **extra,
+        "warnings": sorted({w for v in values for w in v["summary"].get("warnings", [])})}
     files["summary.json"] = json_bytes(summary)
     files["job.log"] = b"".join(f"--- tile {k}/{len(values)}\n".encode() + v["files"]["job.log"]
                                 for k, v in enumerate(values))
     return {"files": files, "summary": summary}
+
+
+def _join_coverage(spec, values, folder: Path) -> dict[str, Any]:
+    from raypath.simulator.io.coverage_io import join_rows, read_coverage_npz, write_coverage
+    from raypath.simulator.io.scenes import load_scene
+
+    cmap = join_rows([read_coverage_npz(v["files"]["coverage.npz"]) for v in values])
+    names = values[0]["summary"].get("transmitter_names")
+    write_coverage(cmap, folder, load_scene(spec.scene), transmitter_names=names)
+    return {"transmitter_names": names}
+
+
+def _merge_optical(values, folder: Path) -> dict[str, Any]:
+    from raypath.simulator.io.optical_io import read_ir_npz, write_ir
+    from raypath.simulator.optical.response import merge_runs
+
+    first = values[0]["summary"]
+    seed = first.get("seed")
+    extra = {"scene": first.get("scene"), "seed": seed[0] if isinstance(seed, list) else seed,
+             "russian_roulette": first.get("russian_roulette"),
+             "seed_scheme": "batch K of N: numpy SeedSequence([seed, K, N])"}
+    res = merge_runs([read_ir_npz(v["files"]["h.npz"]) for v in values])
+    write_ir(res, folder, extra=extra, png="h.png" in values[0]["files"])
+    return extra
 
 
 _MATERIALISED: dict[str, Path] = {}

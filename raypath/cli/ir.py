@@ -41,6 +41,23 @@ def _mapping(text: str, what: str) -> dict[str, Any]:
     return value
 
 
+def _batch_share(batch: str, paths: int, seed: int | None) -> tuple[int, list[int] | None]:
+    """Paths and seed of batch K of N (``"K/N"``) of a run of ``paths`` paths."""
+    from raypath.simulator.optical.setup import OpticalError
+
+    k_text, _, n_text = batch.partition("/")
+    try:
+        k, n = int(k_text), int(n_text)
+    except ValueError:
+        k, n = -1, 0
+    if not (n >= 1 and 0 <= k < n):
+        raise OpticalError(f"--batch {batch!r}: give K/N with 0 <= K < N")
+    if n > paths:
+        raise OpticalError(f"--batch {batch!r}: more batches than --paths {paths}")
+    share = paths * (k + 1) // n - paths * k // n
+    return share, (None if seed is None else [seed, k, n])
+
+
 def ir(scene: opt.SceneArg,
        source: Annotated[list[str] | None, typer.Option(
            "--source", metavar="MAPPING",
@@ -77,6 +94,10 @@ def ir(scene: opt.SceneArg,
            "--pulse", metavar="CSV", help="t_s,power_w [s, W] of the transmitted pulse: writes "
                                           "the received waveform of pair (0, 0).")] = None,
        png: Annotated[bool, typer.Option("--png/--no-png", help="Write h.png.")] = True,
+       batch: Annotated[str | None, typer.Option(
+           "--batch", metavar="K/N", help="Trace only batch K of N (0-based) of the paths, with "
+                                          "the seed sequence [seed, K, N]: one part of a run "
+                                          "split across batch workers.")] = None,
        budget: opt.Budget = None,
        out: Annotated[Path, typer.Option("--out", metavar="DIR",
                                          help="Output folder (created).")] = Path("ir-out"),
@@ -102,6 +123,11 @@ def ir(scene: opt.SceneArg,
         check_number(default_reflectance, "--default-reflectance", "1", 0.0, 1.0)
         check_number(budget, "--budget", "s", 0.0, low_open=True)
         pulse_data = read_pulse(pulse) if pulse is not None else None
+        if batch is not None:
+            if pulse is not None:
+                raise OpticalError("--batch: a run split in batches has no waveform; drop "
+                                   "--pulse")
+            paths, seed = _batch_share(batch, paths, seed)
         folder = out_folder(out)
         loaded = load_scene_cli(scene, report)
         sources, receivers = scene_devices(loaded)

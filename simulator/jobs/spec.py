@@ -8,7 +8,7 @@ A job file (YAML or JSON) is a mapping with a top-level ``jobs`` list. Each entr
       params:                    # the options of the kind's CLI command, without "--"
         paths: 20000             # ("max-reflections" or "max_reflections")
         seed: 1
-      tiles: 4                   # optional (coverage): split the map into 4 tasks
+      tiles: 4                   # optional (coverage, optical-ir): split into 4 tasks
       sweep:                     # optional: lists of values, expanded into jobs
         mode: product            # product (default: every combination) or zip
         params:
@@ -33,8 +33,10 @@ from raypath.physics.keys import unknown_key_message
 from raypath.simulator.errors import RaypathError
 
 ENTRY_KEYS = ("name", "kind", "scene", "params", "sweep", "tiles")
-TILED_KINDS = ("coverage",)
-"""Kinds whose one job may be split into ``tiles`` tasks (bands of grid rows)."""
+TILED_KINDS = ("coverage", "optical-ir")
+"""Kinds whose one job may be split into ``tiles`` tasks: a map into bands of grid rows
+(joined bit for bit), a Monte-Carlo run into batches of its paths (merged as independent
+runs; identical for a given seed and number of tiles)."""
 SWEEP_KEYS = ("mode", "params")
 MAX_JOBS = 100_000
 """Most jobs one file may expand to."""
@@ -55,7 +57,7 @@ class JobSpec:
     index: int = 0
     """Position of the entry in the file (jobs of one sweep share it)."""
     tiles: int = 1
-    """Tasks the job is split into (coverage: bands of grid rows, joined bit for bit)."""
+    """Tasks the job is split into (:data:`TILED_KINDS`)."""
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "kind": self.kind, "scene": self.scene,
