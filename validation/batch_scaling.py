@@ -5,8 +5,9 @@ Measures, in one run on this machine:
 1. 50 optical impulse responses (Barry room A, 20,000 receiver-side paths, 3 bounces,
    50 receiver positions) on local processes with 1 and with 2 workers, and on a Dask
    LocalCluster of 2 single-threaded workers;
-2. one large coverage map (street canyon, 0.5 m cells, depth 3) with the coverage
-   solver's own tile workers 1 and 2 (a single job is not split across batch workers);
+2. one large coverage map (street canyon, 0.25 m cells, depth 3) as one task on one
+   worker, and split into 2 and 8 tiles (bands of rows) on 2 workers; one large optical
+   run (400,000 paths) as one task and as 2 and 8 batches on 2 workers;
 3. the overhead per task of the Dask executor: 200 tasks that do nothing (round trip
    per task, scheduling included) and the bytes of a task, of its answer and of a
    scene shipped to the workers.
@@ -64,13 +65,27 @@ def main() -> None:
     t2 = timed_batch(specs, LocalExecutor(2), options)
     print(f"50 optical IRs, local processes: 1 worker {t1:.1f} s, 2 workers {t2:.1f} s, "
           f"speed-up {t1 / t2:.2f}x")
-    big = [JobSpec("map", "coverage", "street_canyon",
-                   {"tx": [[-60, 0, 8]], "frequency": 3.5e9, "cell": 0.5,
-                    "max-reflections": 3, "workers": w}) for w in (1, 2)]
-    c1 = timed_batch(big[:1], LocalExecutor(1), options)
-    c2 = timed_batch(big[1:], LocalExecutor(1), options)
-    print(f"one coverage map (80,000 cells, depth 3): tile workers 1: {c1:.1f} s, 2: {c2:.1f} s, "
-          f"speed-up {c1 / c2:.2f}x")
+    from raypath.cli.batch import combine_tiles
+
+    def tiled(spec, workers):
+        with tempfile.TemporaryDirectory() as out:
+            t0 = time.perf_counter()
+            records = run_batch([spec], Path(out), run_job,
+                                lambda s: to_argv(s, options[s.kind]), LocalExecutor(workers),
+                                combine=combine_tiles)
+            assert records[0].status == "done", records[0].error
+            return time.perf_counter() - t0
+
+    params = {"tx": [[-60, 0, 8]], "frequency": 3.5e9, "cell": 0.25, "max-reflections": 3}
+    base = tiled(JobSpec("map", "coverage", "street_canyon", params), 1)
+    rows = [f"{n} tiles on 2 workers {tiled(JobSpec('map', 'coverage', 'street_canyon', params, tiles=n), 2):.1f} s"
+            for n in (2, 8)]
+    print(f"one coverage map (320,000 cells, depth 3): one task {base:.1f} s; " + "; ".join(rows))
+    params = {"paths": 400000, "bounces": 5, "seed": 1}
+    base = tiled(JobSpec("ir", "optical-ir", "barry1993_a", params), 1)
+    rows = [f"{n} batches on 2 workers {tiled(JobSpec('ir', 'optical-ir', 'barry1993_a', params, tiles=n), 2):.1f} s"
+            for n in (2, 8)]
+    print(f"one optical run (400,000 paths, 5 bounces): one task {base:.1f} s; " + "; ".join(rows))
     with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
                       dashboard_address=None) as cluster, Client(cluster) as client:
         executor = DaskExecutor(client)
