@@ -194,6 +194,7 @@ def test_mixed_batch_is_identical_on_local_processes_and_a_dask_cluster(options,
     assert ir.figures["received_power_w"] > 0 and ir.figures["error_estimate"] > 0
     record = json.loads((ir.folder / "job.json").read_text())
     assert record["reproducibility"]["raypath_version"] and record["job"]["params"]["seed"] == 7
+    assert len(record["scene_hash"]) == 64 and record["workers"][0]["cpu_count"] >= 1
 
 
 def test_a_failing_job_is_reported_and_the_others_finish(options, tmp_path):

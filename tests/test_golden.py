@@ -62,6 +62,11 @@ INTENDED = ("the CLI's pruning default, beam, became auto (it resolves to beam o
 """The one intended change of metadata since the golden files were written."""
 
 RENAMED = {"transmitter": "transmitters"}
+ADDED = {"rx_power_dbm_per_tx", "cell_m", "height_m",                    # coverage.npz
+         "source_positions", "receiver_positions", "source_power_w", "delay_moments",
+         "power_outside_grid_w", "paths", "segments", "shadow_segments", "seconds",
+         "warnings"}                                                     # h.npz
+"""Arrays added since the golden files were made (so that a file rebuilds its result)."""
 """npz keys renamed with the result fields (same values)."""
 
 
@@ -124,7 +129,19 @@ def test_shipped_scene_results_are_unchanged(name, tmp_path):
         return
     with np.load(GOLDEN / name) as old, np.load(got) as new:
         keys = {RENAMED.get(k, k) for k in old.files}
-        assert keys == set(new.files)
+        assert keys <= set(new.files) and set(new.files) - keys <= ADDED
         for k in old.files:
             value = old[k] if k not in RENAMED else old[k].reshape(new[RENAMED[k]].shape)
-            _same(k, value, new[RENAMED.get(k, k)])
+            if k == "strongest":  # codes into path_types, whose order is now canonical
+                value, got = _decoded(old, value), _decoded(new, new[k])
+                assert np.array_equal(value, got), k
+            elif k == "path_types":
+                assert sorted(old[k].tolist()) == sorted(new[k].tolist()), k
+            else:
+                _same(k, value, new[RENAMED.get(k, k)])
+
+
+def _decoded(npz, codes: np.ndarray) -> np.ndarray:
+    """Strongest-path interaction strings ("" where none) from their codes."""
+    types = np.array(list(npz["path_types"].tolist()) + [""], dtype=object)
+    return types[np.where(codes >= 0, codes, len(types) - 1)]

@@ -3,7 +3,7 @@ from one job file, on local processes or a Dask cluster.
 
 Example::
 
-    raypath batch scenes/batch_example.yaml --out batch-out
+    raypath batch examples/batch_example.yaml --out batch-out
     raypath batch jobs.yaml --out batch-out --scheduler tcp://10.0.0.5:8786
 
 Each job runs the CLI command of its kind (``ir`` for optical-ir, ``cir``, ``paths``,
@@ -19,15 +19,18 @@ import contextlib
 import functools
 import io
 import json
+import os
+import platform
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from raypath.cli import options as opt
-from raypath.cli.common import Report, err_console, out_folder, user_errors
+from raypath.cli.common import Report, check_number, err_console, out_folder, user_errors
 
 COMMANDS = {"optical-ir": "ir", "cir": "cir", "paths": "paths", "coverage": "coverage",
             "tunnel": "tunnel", "radar": "radar"}
@@ -38,10 +41,17 @@ RESERVED = ("out", "json", "help", "tile", "batch")
 
 @functools.lru_cache(maxsize=1)
 def _commands():
+    """The click commands of the job kinds (built here, not taken from raypath.cli.app,
+    which imports this module)."""
     from typer.main import get_command
 
-    from raypath.cli.app import app
+    from raypath.cli import cir, coverage, ir, paths, radar, tunnel
 
+    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False,
+                      rich_markup_mode=None)
+    for module in (cir, coverage, ir, paths, radar, tunnel):
+        name = module.__name__.rsplit(".", 1)[1]
+        app.command(name)(getattr(module, name))
     return get_command(app).commands
 
 
@@ -110,7 +120,8 @@ def run_job(task: dict[str, Any], shared: dict[str, bytes] | None) -> dict[str, 
                  for p in sorted(out.rglob("*")) if p.is_file()}
         files["job.log"] = text.encode()
         summary = json.loads(files.get("summary.json", b"{}") or b"{}")
-    return {"files": files, "summary": summary, "seconds": seconds}
+    return {"files": files, "summary": summary, "seconds": seconds,
+            "worker": {"host": platform.node(), "pid": os.getpid(), "cpu_count": os.cpu_count()}}
 
 
 def combine_tiles(spec, values: list[dict[str, Any]]) -> dict[str, Any]:
@@ -136,25 +147,26 @@ def combine_tiles(spec, values: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _join_coverage(spec, values, folder: Path) -> dict[str, Any]:
-    from raypath.simulator.io.coverage_io import join_rows, read_coverage_npz, write_coverage
+    from raypath.simulator.coverage.tiles import join_rows, read_map_npz
+    from raypath.simulator.io.coverage_io import write_coverage
     from raypath.simulator.io.scenes import load_scene
 
-    cmap = join_rows([read_coverage_npz(v["files"]["coverage.npz"]) for v in values])
+    cmap = join_rows([read_map_npz(v["files"]["coverage.npz"]) for v in values])
     names = values[0]["summary"].get("transmitter_names")
     write_coverage(cmap, folder, load_scene(spec.scene), transmitter_names=names)
     return {"transmitter_names": names}
 
 
 def _merge_optical(values, folder: Path) -> dict[str, Any]:
-    from raypath.simulator.io.optical_io import read_ir_npz, write_ir
-    from raypath.simulator.optical.response import merge_runs
+    from raypath.simulator.io.optical_io import write_ir
+    from raypath.simulator.optical.batches import merge_runs, read_response_npz
 
     first = values[0]["summary"]
     seed = first.get("seed")
     extra = {"scene": first.get("scene"), "seed": seed[0] if isinstance(seed, list) else seed,
              "russian_roulette": first.get("russian_roulette"),
              "seed_scheme": "batch K of N: numpy SeedSequence([seed, K, N])"}
-    res = merge_runs([read_ir_npz(v["files"]["h.npz"]) for v in values])
+    res = merge_runs([read_response_npz(v["files"]["h.npz"]) for v in values])
     write_ir(res, folder, extra=extra, png="h.png" in values[0]["files"])
     return extra
 
@@ -188,6 +200,7 @@ def batch(jobs: Annotated[Path, typer.Argument(metavar="JOBS",
               help="Local processes (default: every core).")] = None,
           dry_run: Annotated[bool, typer.Option(
               "--dry-run", help="Check the file and list the jobs; run nothing.")] = False,
+          budget: opt.Budget = None,
           as_json: opt.Json = False,
           ) -> None:
     """Run the jobs of JOBS (sweeps expanded), skipping complete results in --out."""
@@ -197,8 +210,13 @@ def batch(jobs: Annotated[Path, typer.Argument(metavar="JOBS",
 
     report = Report("batch", as_json)
     with user_errors():
+        check_number(budget, "--budget", "s", 0.0, low_open=True)
         options = kind_options()
         specs = expand(read_job_file(jobs), options, base_dir=jobs.resolve().parent)
+        if budget is not None:  # each job's own budget wins
+            specs = [s if "budget" in s.params else replace(s, params={**s.params,
+                                                                        "budget": budget})
+                     for s in specs]
         folder = out_folder(out)
         if dry_run:
             for s in specs:

@@ -21,7 +21,8 @@ def coverage_npz_bytes(cmap: CoverageMap) -> bytes:
     ``path_gain_db_per_tx``), ``x`` (nx,), ``y`` (ny,) [m], ``mask``, ``num_paths``,
     ``strongest`` with ``path_types``, ``best_server``, ``sinr_db``, ``rx_power_dbm`` (and
     ``rx_power_dbm_per_tx``), ``cell_m``, ``height_m`` and ``metadata`` (JSON string):
-    everything :func:`read_coverage_npz` needs to rebuild the map."""
+    everything :func:`raypath.simulator.coverage.tiles.read_map_npz` needs to rebuild
+    the map."""
     best = np.max(cmap.path_gain_db, axis=0)
     buf = io.BytesIO()
     np.savez_compressed(
@@ -35,55 +36,6 @@ def coverage_npz_bytes(cmap: CoverageMap) -> bytes:
         best_server=cmap.best_server, sinr_db=cmap.sinr_db, transmitters=cmap.transmitters,
         frequency_hz=cmap.frequency_hz, metadata=json.dumps(json_compatible(cmap.metadata)))
     return buf.getvalue()
-
-
-def read_coverage_npz(data: bytes) -> CoverageMap:
-    """The map a ``coverage.npz`` holds (written by :func:`coverage_npz_bytes`)."""
-    from raypath.simulator.coverage.grid import Grid
-    from raypath.simulator.coverage.result import CoverageMap
-
-    with np.load(io.BytesIO(data)) as z:
-        cell, height = float(z["cell_m"]), float(z["height_m"])
-        grid = Grid(points=z["points"], shape=tuple(z["mask"].shape), x=z["x"], y=z["y"],
-                    height_m=None if np.isnan(height) else height,
-                    cell_m=None if np.isnan(cell) else cell)
-        return CoverageMap(grid=grid, frequency_hz=float(z["frequency_hz"]),
-                           transmitters=z["transmitters"], path_gain_db=z["path_gain_db_per_tx"],
-                           rx_power_dbm=z["rx_power_dbm_per_tx"], num_paths=z["num_paths"],
-                           strongest=z["strongest"], path_types=tuple(z["path_types"].tolist()),
-                           mask=z["mask"], best_server=z["best_server"], sinr_db=z["sinr_db"],
-                           metadata=json.loads(str(z["metadata"])))
-
-
-def join_rows(parts: Sequence[CoverageMap]) -> CoverageMap:
-    """One map from bands of rows of a plane grid, in order (batch tiles)."""
-    from raypath.simulator.coverage.grid import Grid
-    from raypath.simulator.coverage.result import CoverageMap, canonical_types
-
-    first = parts[0]
-    grid = Grid(points=np.concatenate([p.grid.points for p in parts]),
-                shape=(sum(p.grid.shape[0] for p in parts), first.grid.shape[1]),
-                x=first.grid.x, y=np.concatenate([p.grid.y for p in parts]),
-                height_m=first.grid.height_m, cell_m=first.grid.cell_m)
-
-    def rows(name: str, axis: int):
-        return np.concatenate([getattr(p, name) for p in parts], axis=axis)
-
-    types = canonical_types({t for p in parts for t in p.path_types})
-    code = {t: k for k, t in enumerate(types)}
-    strongest = []
-    for p in parts:  # each tile's codes index its own path_types
-        recode = np.array([code[t] for t in p.path_types] or [0], dtype=np.int64)
-        strongest.append(np.where(p.strongest >= 0, recode[np.maximum(p.strongest, 0)], -1))
-
-    seconds = sum(float(p.metadata.get("seconds", 0.0)) for p in parts)
-    return CoverageMap(grid=grid, frequency_hz=first.frequency_hz,
-                       transmitters=first.transmitters, path_gain_db=rows("path_gain_db", 1),
-                       rx_power_dbm=rows("rx_power_dbm", 1), num_paths=rows("num_paths", 1),
-                       strongest=np.concatenate(strongest, axis=1), path_types=types,
-                       mask=rows("mask", 0), best_server=rows("best_server", 0),
-                       sinr_db=rows("sinr_db", 0),
-                       metadata={**first.metadata, "seconds": seconds, "tiles": len(parts)})
 
 
 NO_SIGNAL = ("no cell of the map gets a path (a transmitter inside a building, or orders "

@@ -102,7 +102,7 @@ def h_npz_bytes(res: ImpulseResponse) -> bytes:
     """``t_s`` (n_bins,) bin centres, ``edges_s``, ``h``/``h_stderr`` (n_src, n_rx, K+1,
     n_bins), ``h_total``/``h_total_stderr`` (n_src, n_rx, n_bins) [1/s per W],
     ``power_w``/``power_stderr_w`` (n_src, n_rx, K+1) [W], names, ``method``, and the rest
-    :func:`read_ir_npz` needs to rebuild the response (positions, source powers, delay
+    :func:`raypath.simulator.optical.batches.read_response_npz` needs to rebuild the response (positions, source powers, delay
     moments, power beyond the grid, path and segment counts, run time, warnings)."""
     buf = io.BytesIO()
     np.savez_compressed(
@@ -119,25 +119,6 @@ def h_npz_bytes(res: ImpulseResponse) -> bytes:
         shadow_segments=res.shadow_segments, seconds=res.seconds,
         warnings=np.array(res.warnings, dtype=str))
     return buf.getvalue()
-
-
-def read_ir_npz(data: bytes) -> ImpulseResponse:
-    """The response an ``h.npz`` holds (written by :func:`h_npz_bytes`)."""
-    from raypath.simulator.optical.response import ImpulseResponse
-    from raypath.simulator.optical.setup import TimeGrid
-
-    with np.load(io.BytesIO(data)) as z:
-        return ImpulseResponse(
-            method=str(z["method"]), transmitter_names=tuple(z["sources"].tolist()),
-            receiver_names=tuple(z["receivers"].tolist()), transmitters=z["source_positions"],
-            receivers=z["receiver_positions"], source_power_w=z["source_power_w"],
-            grid=TimeGrid(float(z["bin_width_s"]), len(z["t_s"])), h=z["h"],
-            h_stderr=z["h_stderr"], h_total_stderr=z["h_total_stderr"], power_w=z["power_w"],
-            power_stderr_w=z["power_stderr_w"], total_stderr_w=z["total_stderr_w"],
-            delay_moments=z["delay_moments"], power_outside_grid_w=z["power_outside_grid_w"],
-            paths=int(z["paths"]), segments=int(z["segments"]),
-            seconds=float(z["seconds"]), shadow_segments=int(z["shadow_segments"]),
-            warnings=tuple(z["warnings"].tolist()))
 
 
 MAX_PANELS = 16

@@ -51,6 +51,7 @@ class JobRecord:
     seconds: float | None = None
     figures: dict[str, Any] = field(default_factory=dict)
     error: str | None = None
+    scene_hash: str = ""
 
     def row(self) -> dict[str, Any]:
         return {"name": self.spec.name, "kind": self.spec.kind, "scene": self.spec.scene,
@@ -234,7 +235,8 @@ def run_batch(specs: list[JobSpec], out: Path, fn: Callable, argv_of: Callable[[
         scene_hash, files = scenes[spec.scene]
         spec = with_seed(spec, scene_hash, version)
         key = job_key(spec, scene_hash, version)
-        record = JobRecord(spec, key, out / "jobs" / f"{spec.name}-{key}")
+        record = JobRecord(spec, key, out / "jobs" / f"{spec.name}-{key}",
+                           scene_hash=scene_hash)
         records.append(record)
         if is_complete(record.folder, key):
             saved = json.loads((record.folder / "job.json").read_text())
@@ -278,8 +280,9 @@ def run_batch(specs: list[JobSpec], out: Path, fn: Callable, argv_of: Callable[[
             record.figures = headline(value.get("summary") or {}, value["files"])
             publish(out, record.folder, value["files"],
                     {"key": record.key, "status": "done", "job": record.spec.describe(),
-                     "seconds": record.seconds, "figures": record.figures,
-                     "attempts": max(p.attempts for p in pieces),
+                     "scene_hash": record.scene_hash, "seconds": record.seconds,
+                     "figures": record.figures, "attempts": max(p.attempts for p in pieces),
+                     "workers": [p.value.get("worker") for p in pieces],
                      "reproducibility": reproducibility(executor, jobs_file)})
         done += 1
         if on_update is not None:

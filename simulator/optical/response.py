@@ -22,38 +22,6 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 
-def merge_runs(parts: "list[ImpulseResponse]") -> "ImpulseResponse":
-    """One response from independent runs of one setup (batches of a Monte-Carlo run
-    split across workers): estimates weighted by their path counts, standard errors
-    combined as those of independent means, counts and times summed. Order 0 (the exact
-    LOS term) is the same in every run and is kept as it is."""
-    first = parts[0]
-    n = np.array([p.paths for p in parts], dtype=np.float64)
-    w = n / n.sum()
-
-    def mean(name: str) -> FloatArray:
-        out = sum(wk * getattr(p, name) for wk, p in zip(w, parts))
-        exact = getattr(first, name)
-        if exact.ndim >= 3:
-            out[:, :, 0] = exact[:, :, 0]
-        return out
-
-    def stderr(name: str) -> FloatArray:
-        return np.sqrt(sum((wk * getattr(p, name)) ** 2 for wk, p in zip(w, parts)))
-
-    warnings = tuple(dict.fromkeys(m for p in parts for m in p.warnings))
-    return ImpulseResponse(
-        method=first.method, transmitter_names=first.transmitter_names,
-        receiver_names=first.receiver_names, transmitters=first.transmitters,
-        receivers=first.receivers, source_power_w=first.source_power_w, grid=first.grid,
-        h=mean("h"), h_stderr=stderr("h_stderr"), h_total_stderr=stderr("h_total_stderr"),
-        power_w=mean("power_w"), power_stderr_w=stderr("power_stderr_w"),
-        total_stderr_w=stderr("total_stderr_w"), delay_moments=mean("delay_moments"),
-        power_outside_grid_w=mean("power_outside_grid_w"), paths=int(n.sum()),
-        segments=sum(p.segments for p in parts), seconds=sum(p.seconds for p in parts),
-        shadow_segments=sum(p.shadow_segments for p in parts), warnings=warnings)
-
-
 @dataclass(frozen=True, eq=False)
 class ImpulseResponse:
     """Per-bounce impulse responses of every (source, receiver) pair, with errors.

@@ -1,4 +1,4 @@
-# raypath batch scenes/batch_example.yaml --out batch-out    (about 10 s on two cores)
+# raypath batch examples/batch_example.yaml --out batch-out    (about 10 s on two cores)
 #
 # Every job runs the CLI command of its kind with these parameters as its options
 # (README, "Batch jobs"); lists under sweep.params are expanded into one job each.
