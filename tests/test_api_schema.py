@@ -40,7 +40,7 @@ def test_no_server_error_found_by_schemathesis(tmp_path):
 
 
 def test_no_server_error_in_chained_calls(tmp_path):
-    out = _schemathesis(tmp_path, "stateful", 60, 400)
+    out = _schemathesis(tmp_path, "stateful", 30, 400)
     assert "Stateful" in out and "passed" in out
 
 

@@ -177,6 +177,22 @@ def parse_vector(text: str, option: str, n: int = 3, names: str = "X,Y,Z [m]") -
     return values
 
 
+def parse_part(text: str, option: str, items: int, what: str) -> tuple[int, int, int, int]:
+    """``"K/N"``: part K of N (0-based) of ``items`` items (grid rows, paths): returns
+    ``(k, n, start, stop)`` with the part's items ``start .. stop - 1``; a RaypathError
+    naming ``option`` otherwise."""
+    k_text, _, n_text = str(text).partition("/")
+    try:
+        k, n = int(k_text), int(n_text)
+    except ValueError:
+        k, n = -1, 0
+    if not (n >= 1 and 0 <= k < n):
+        raise RaypathError(f"{option} {text!r}: give K/N with 0 <= K < N")
+    if n > items:
+        raise RaypathError(f"{option} {text!r}: more parts than the {items} {what}")
+    return k, n, items * k // n, items * (k + 1) // n
+
+
 def parse_count(text: str, option: str, low: int, high: int, given: str | None = None) -> int:
     """An integer in ``[low, high]`` for ``option`` (``given``: the whole option value, for
     the message), else a RaypathError with the range."""

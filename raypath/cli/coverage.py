@@ -14,7 +14,7 @@ import typer
 
 from raypath.cli import options as opt
 from raypath.cli.common import (Report, check_number, load_scene_cli, out_folder, parse_frequency,
-                                parse_vector, progress_bar, user_errors)
+                                parse_part, parse_vector, progress_bar, user_errors)
 from raypath.cli.devices import transmitters
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.scene.checks import device_warnings
@@ -22,26 +22,13 @@ from raypath.simulator.scene.checks import device_warnings
 CELL_AVERAGES = ("points", "adaptive", "area")
 
 
-def tile_bounds(tile: str, rows: int) -> tuple[int, int]:
-    """Rows ``start, stop`` of band K of N (``"K/N"``) of a grid with ``rows`` rows."""
-    k_text, _, n_text = tile.partition("/")
-    try:
-        k, n = int(k_text), int(n_text)
-    except ValueError:
-        k, n = -1, 0
-    if not (n >= 1 and 0 <= k < n):
-        raise RaypathError(f"--tile {tile!r}: give K/N with 0 <= K < N")
-    if n > rows:
-        raise RaypathError(f"--tile {tile!r}: the grid has only {rows} rows")
-    return rows * k // n, rows * (k + 1) // n
-
-
 def _tile_rows(grid, tile: str, cell_average: str):
     if cell_average != "points":
         raise RaypathError(f"--tile: only points cell averaging splits into bands of rows "
                            f"(got --cell-average {cell_average}; the adaptive and area methods "
                            f"split their work across --workers instead)")
-    return grid.rows(*tile_bounds(tile, grid.shape[0]))
+    _, _, start, stop = parse_part(tile, "--tile", grid.shape[0], "rows of the grid")
+    return grid.rows(start, stop)
 
 
 def coverage(

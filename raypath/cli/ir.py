@@ -21,8 +21,8 @@ from typing import Annotated, Any
 import typer
 
 from raypath.cli import options as opt
-from raypath.cli.common import (Report, check_number, load_scene_cli, out_folder, progress_bar,
-                                user_errors)
+from raypath.cli.common import (Report, check_number, load_scene_cli, out_folder, parse_part,
+                                progress_bar, user_errors)
 
 
 def _mapping(text: str, what: str) -> dict[str, Any]:
@@ -43,19 +43,8 @@ def _mapping(text: str, what: str) -> dict[str, Any]:
 
 def _batch_share(batch: str, paths: int, seed: int | None) -> tuple[int, list[int] | None]:
     """Paths and seed of batch K of N (``"K/N"``) of a run of ``paths`` paths."""
-    from raypath.simulator.optical.setup import OpticalError
-
-    k_text, _, n_text = batch.partition("/")
-    try:
-        k, n = int(k_text), int(n_text)
-    except ValueError:
-        k, n = -1, 0
-    if not (n >= 1 and 0 <= k < n):
-        raise OpticalError(f"--batch {batch!r}: give K/N with 0 <= K < N")
-    if n > paths:
-        raise OpticalError(f"--batch {batch!r}: more batches than --paths {paths}")
-    share = paths * (k + 1) // n - paths * k // n
-    return share, (None if seed is None else [seed, k, n])
+    k, n, start, stop = parse_part(batch, "--batch", paths, "paths")
+    return stop - start, (None if seed is None else [seed, k, n])
 
 
 def ir(scene: opt.SceneArg,
