@@ -28,9 +28,10 @@ from raypath.api.store import JobStore
 from raypath.api.workers import Limits, WorkerPool
 
 
-def remote_job(kind: str, request: dict[str, Any], scene_source: str, scene_file: str | None,
-               scene_bytes: bytes | None, budget_s: float | None) -> dict[str, Any]:
-    """Run a job on a cluster worker: ``{"files", "timings"}`` or ``{"error", "kind"}``."""
+def remote_job(task: dict[str, Any], scene_bytes: bytes | None) -> dict[str, Any]:
+    """Run a job on a cluster worker (``task``: kind, request, scene_source, scene_file,
+    budget_s; ``scene_bytes``: an upload's file, shipped once per scene):
+    ``{"files", "timings"}`` or ``{"error", "kind"}``."""
     import os
 
     from raypath.api.jobs import RUNNERS, JobInputError
@@ -38,9 +39,11 @@ def remote_job(kind: str, request: dict[str, Any], scene_source: str, scene_file
     from raypath.simulator.io.scenes import remember_scenes
 
     remember_scenes()
-    if budget_s:
-        os.environ["RAYPATH_BUDGET_S"] = f"{budget_s:g}"
-    request = {**request, "scene_load": _scene_path(scene_source, scene_file, scene_bytes)}
+    kind = task["kind"]
+    if task.get("budget_s"):
+        os.environ["RAYPATH_BUDGET_S"] = f"{task['budget_s']:g}"
+    request = {**task["request"], "scene_load": _scene_path(task["scene_source"],
+                                                            task["scene_file"], scene_bytes)}
     with tempfile.TemporaryDirectory(prefix="raypath-api-job-") as tmp:
         out = Path(tmp)
         t0 = time.perf_counter()
@@ -79,15 +82,12 @@ class ClusterPool(WorkerPool):
     def __init__(self, store: JobStore, scheduler: str, workers: int | None = None,
                  limits: Limits | None = None, upload_limits: Limits | None = None,
                  retention_s: float | None = None, sweep_s: float = 300.0) -> None:
-        from distributed import Client
+        from raypath.simulator.jobs.executors import DaskExecutor
 
         super().__init__(store, 1, limits, upload_limits, retention_s, sweep_s)
-        self.client = Client(scheduler, timeout="20s")
-        threads = sum(w.get("nthreads", 1) for w in
-                      self.client.scheduler_info().get("workers", {}).values())
-        self.workers = max(1, int(workers or threads or 1))
+        self.executor = DaskExecutor(scheduler, retries=1)
+        self.workers = max(1, int(workers or self.executor.threads or 1))
         self._tasks: dict[str, tuple[Any, int, float]] = {}  # id -> (future, attempt, t0)
-        self._shipped: dict[str, Any] = {}
 
     def running_unlocked(self) -> int:
         return len(self._tasks)
@@ -96,14 +96,11 @@ class ClusterPool(WorkerPool):
         scene = self.store.get_scene(job["scene_id"]) if job.get("scene_id") else None
         source = scene["source"] if scene else "upload"
         file = scene["file"] if scene else job["request"].get("scene_load")
-        data = None
-        if source == "upload":
-            if file not in self._shipped:
-                self._shipped[file] = self.client.scatter(Path(file).read_bytes(),
-                                                          broadcast=True, hash=False)
-            data = self._shipped[file]
-        future = self.client.submit(remote_job, job["kind"], job["request"], source, file, data,
-                                    self.limits.wall_s, pure=False, retries=1)
+        task = {"kind": job["kind"], "request": job["request"], "scene_source": source,
+                "scene_file": file, "budget_s": self.limits.wall_s}
+        shipped = source != "upload" or self.executor.is_shared(file)
+        data = None if shipped else Path(file).read_bytes()
+        future = self.executor.submit(remote_job, task, data, shared_key=file)
         self._tasks[job["id"]] = (future, job["attempt"], time.monotonic())
 
     def _reap(self) -> None:
@@ -168,4 +165,4 @@ class ClusterPool(WorkerPool):
                                                           "was running", error_kind="internal",
                                   attempt=attempt)
             self._tasks.clear()
-        self.client.close()
+        self.executor.close()

@@ -4,6 +4,9 @@
 *shared* data of each task (a scene's files, sent once per scene and not once per
 task), and yields ``(index, Outcome)`` as tasks finish, in any order. A task that
 raises, or whose process dies, becomes a failed outcome; the others go on.
+:meth:`Executor.submit` sends one task and returns its future (``done()``,
+``result()``, ``cancel()``): what the HTTP service's cluster pool uses, job by job
+(:mod:`raypath.api.cluster`).
 
 - :class:`LocalExecutor`: processes on this machine (all cores by default), started
   once from a fork server and reused, so per-process caches (built scenes) serve
@@ -40,6 +43,12 @@ class Executor(Protocol):
     def run(self, fn: Callable[[Any, Any], Any], tasks: list[Any],
             shared: list[Any]) -> Iterator[tuple[int, Outcome]]: ...
 
+    def submit(self, fn: Callable[[Any, Any], Any], task: Any, shared: Any = None,
+               shared_key: Any = None) -> Any: ...
+
+    @property
+    def threads(self) -> int: ...
+
     def describe(self) -> dict[str, Any]: ...
 
     def close(self) -> None: ...
@@ -57,6 +66,17 @@ class LocalExecutor:
     def __init__(self, workers: int | None = None) -> None:
         self.workers = max(1, int(workers or os.cpu_count() or 1))
         self._ctx = multiprocessing.get_context("forkserver")
+        self._shared_pool: concurrent.futures.ProcessPoolExecutor | None = None
+
+    @property
+    def threads(self) -> int:
+        return self.workers
+
+    def submit(self, fn, task, shared=None, shared_key=None) -> concurrent.futures.Future:
+        """One task on a pool kept for such calls (shared data goes with the task)."""
+        if self._shared_pool is None:
+            self._shared_pool = self._pool()
+        return self._shared_pool.submit(_call, fn, task, shared)
 
     def describe(self) -> dict[str, Any]:
         return {"executor": "local processes", "workers": self.workers,
@@ -95,7 +115,8 @@ class LocalExecutor:
                 pool.shutdown(wait=not broken, cancel_futures=True)
 
     def close(self) -> None:
-        pass
+        if self._shared_pool is not None:
+            self._shared_pool.shutdown(wait=False, cancel_futures=True)
 
 
 class DaskExecutor:
@@ -116,6 +137,29 @@ class DaskExecutor:
         self._own = not isinstance(address, Client)
         self.retries = retries
         self.bytes_scattered = 0
+        self._scattered: dict[Any, Any] = {}
+
+    def is_shared(self, key) -> bool:
+        return key in self._scattered
+
+    @property
+    def threads(self) -> int:
+        workers = self.client.scheduler_info().get("workers", {})
+        return sum(w.get("nthreads", 1) for w in workers.values())
+
+    def submit(self, fn, task, shared=None, shared_key=None):
+        """One task; ``shared`` is scattered to every worker once per ``shared_key``
+        (default: the object's identity) and passed to the task by reference. A key
+        already shipped needs no data (:meth:`is_shared`)."""
+        if shared_key is not None and shared_key in self._scattered:
+            shared = self._scattered[shared_key]
+        elif shared is not None:
+            key = id(shared) if shared_key is None else shared_key
+            if key not in self._scattered:
+                self.bytes_scattered += len(pickle.dumps(shared, protocol=5))
+                self._scattered[key] = self.client.scatter(shared, broadcast=True, hash=False)
+            shared = self._scattered[key]
+        return self.client.submit(_call, fn, task, shared, pure=False, retries=self.retries)
 
     def describe(self) -> dict[str, Any]:
         info = self.client.scheduler_info()
@@ -128,16 +172,8 @@ class DaskExecutor:
     def run(self, fn, tasks, shared) -> Iterator[tuple[int, Outcome]]:
         from distributed import as_completed
 
-        scattered: dict[int, Any] = {}
-        futures = {}
-        for i, (task, data) in enumerate(zip(tasks, shared)):
-            key = id(data)
-            if data is not None and key not in scattered:
-                self.bytes_scattered += len(pickle.dumps(data, protocol=5))
-                scattered[key] = self.client.scatter(data, broadcast=True, hash=False)
-            future = self.client.submit(_call, fn, task, scattered.get(key), pure=False,
-                                        retries=self.retries)
-            futures[future] = i
+        futures = {self.submit(fn, task, data): i
+                   for i, (task, data) in enumerate(zip(tasks, shared))}
         for future in as_completed(futures):
             i = futures[future]
             try:
