@@ -55,6 +55,7 @@ def _results(url: str) -> dict:
     return out
 
 
+@pytest.mark.slow
 def test_jobs_on_a_dask_cluster_match_the_local_pool(tmp_path):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
