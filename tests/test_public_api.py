@@ -157,3 +157,19 @@ def test_optical_solver_is_the_cli_estimator(tmp_path):
     assert moved.receiver_names == ("pd",)
     with pytest.raises(raypath.RaypathError, match="method"):
         raypath.OpticalSolver(method="both")
+
+
+def test_cli_help_imports_no_heavy_module():
+    """``raypath --help`` (and every command's ``--help``) starts without the solvers'
+    kernels, Embree, the plotting library, the server or the cluster client."""
+    heavy = ("scipy", "numba", "embreex", "trimesh", "shapely", "matplotlib", "fastapi",
+             "uvicorn", "sionna", "mitsuba", "dask", "distributed")
+    for args in (["--help"], ["batch", "--help"], ["coverage", "--help"], ["serve", "--help"]):
+        code = ("import sys; sys.argv = ['raypath', *%r]\n"
+                "from raypath.cli.app import main\n"
+                "try:\n    main()\nexcept SystemExit:\n    pass\n"
+                "print(sorted(m for m in sys.modules if m.split('.')[0] in %r), file=sys.stderr)"
+                % (args, heavy))
+        err = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True).stderr.strip().splitlines()[-1]
+        assert err == "[]", (args, err)
