@@ -22,7 +22,7 @@ class SceneInfo(BaseModel):
                                 "format and bytes, or a named scene's name, file and geometry.")
     name: str
     source: str = Field(description="The shipped or Sionna name, or 'upload'.")
-    geometry_hash: str = Field(description="SHA-256 of geometry and materials only.")
+    geometry_hash: str = Field("", description="SHA-256 of geometry and materials only.")
     triangles: int
     faces: int
     wedges: int
