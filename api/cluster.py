@@ -154,15 +154,13 @@ class ClusterPool(WorkerPool):
         self._wake.set()
         return changed
 
+    def _abandon_running(self) -> None:
+        for job_id, (future, attempt, _) in list(self._tasks.items()):
+            future.cancel()
+            self.store.finish(job_id, "failed", error=self.STOPPED, error_kind="internal",
+                              attempt=attempt)
+        self._tasks.clear()
+
     def stop(self) -> None:
-        self._stop.set()
-        self._wake.set()
-        self._thread.join(timeout=5)
-        with self._lock:
-            for job_id, (future, attempt, _) in list(self._tasks.items()):
-                future.cancel()
-                self.store.finish(job_id, "failed", error="the server stopped while the job "
-                                                          "was running", error_kind="internal",
-                                  attempt=attempt)
-            self._tasks.clear()
+        super().stop()
         self.executor.close()

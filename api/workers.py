@@ -283,15 +283,20 @@ class WorkerPool:
         self._thread.start()
         return recovered
 
+    STOPPED = "the server stopped while the job was running"
+
     def stop(self) -> None:
+        """Stop dispatching and fail every running job."""
         self._stop.set()
         self._wake.set()
         self._thread.join(timeout=5)
         with self._lock:
-            for job_id, (proc, attempt, _) in list(self._procs.items()):
-                self._end(job_id, proc, attempt, "failed",
-                          "the server stopped while the job was running", "internal")
-            self._procs.clear()
+            self._abandon_running()
+
+    def _abandon_running(self) -> None:
+        for job_id, (proc, attempt, _) in list(self._procs.items()):
+            self._end(job_id, proc, attempt, "failed", self.STOPPED, "internal")
+        self._procs.clear()
 
     def wake(self) -> None:
         self._wake.set()

@@ -100,13 +100,9 @@ def __getattr__(name: str) -> Any:
         globals()[name] = value          # later accesses skip this function
         return value
     if name == "__version__":
-        from importlib.metadata import PackageNotFoundError, version
+        from raypath.simulator.version import raypath_version
 
-        try:
-            value = version("raypath")
-        except PackageNotFoundError:     # a source tree that is not installed
-            value = "0+unknown"
-        globals()[name] = value
+        value = globals()[name] = raypath_version()
         return value
     raise AttributeError(f"module 'raypath' has no attribute {name!r}")
 

@@ -32,6 +32,7 @@ from typing import Any, Callable, Iterable
 from raypath.simulator.io.files import json_bytes, write_atomic
 from raypath.simulator.jobs.executors import Executor, Outcome
 from raypath.simulator.jobs.spec import JobSpec
+from raypath.simulator.version import raypath_version
 
 SEEDED_KINDS = ("optical-ir",)
 """Kinds whose result depends on a random seed."""
@@ -58,15 +59,6 @@ class JobRecord:
                 "status": self.status, "seconds": self.seconds,
                 **{k: self.figures.get(k) for k in HEADLINES},
                 "folder": str(self.folder), "error": self.error}
-
-
-def raypath_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("raypath")
-    except PackageNotFoundError:
-        return "0+unknown"
 
 
 def git_commit() -> str | None:
