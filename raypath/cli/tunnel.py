@@ -3,14 +3,20 @@
 Example::
 
     raypath tunnel tunnel_straight_rect --frequency 9e8 --tx 5,0,1.5 \\
-        --rx-line 20,0,1.5:500,0,1.5:49 --max-reflections 30 --rays 100000 \\
-        --antenna iso:V --out out/tunnel
+        --rx-line 20,0,1.5:500,0,1.5:49 --antenna iso:V --out out/tunnel
 
-Writes ``paths.npz`` and ``paths.json`` (the deterministic solver's schemas; the JSON
-list shortened for big runs), ``axis_power.csv`` (``distance_m``, ``path_gain_db``),
-``cir.csv`` (the paths of one receiver), ``tunnel.png`` and ``summary.json`` into
-``--out``. The tunnel engine (:mod:`raypath.simulator.tunnel.solver`) launches rays on a Hammersley set, captures them with reception spheres, refines every
-candidate to an exact path and merges duplicates; no visibility graph is built.
+``--method`` (:mod:`raypath.simulator.tunnel.method`): ``auto`` picks the exact image
+method where the walls are flat and straight, ray launching (exact-path refinement,
+:mod:`raypath.simulator.tunnel.solver`) where they curve, and the hybrid ray-mode model
+(:mod:`raypath.simulator.tunnel.hybrid`) for receivers beyond the transition on curved
+walls; ``image``, ``rays`` and ``hybrid`` force one. No visibility graph is built.
+
+Writes into ``--out``: ``paths.npz`` and ``paths.json`` (the deterministic solver's
+schemas; the JSON list shortened for big runs; image and rays), ``axis_power.csv``
+(``distance_m``, ``path_gain_db``; hybrid adds ``method``), ``cir.csv`` (the paths of
+one receiver, or its modal arrivals at their group delays), ``modes.csv`` (hybrid),
+``tunnel.png`` and ``summary.json`` (the method and why, the completeness estimate,
+the transition and continuity data).
 """
 
 from __future__ import annotations
@@ -73,13 +79,25 @@ def tunnel(
         help="N receivers along the (curved) axis, arc lengths S0..S1 [m], at lateral offset "
              "Y and height Z [m].")] = None,
     frequency: opt.Frequency = "9e8",
-    max_reflections: Annotated[int, typer.Option(
+    method: Annotated[str, typer.Option(
+        "--method", metavar="auto|image|rays|hybrid",
+        help="auto (default): the exact image method where the walls are flat and "
+             "straight, rays where they curve, rays then modes (hybrid) for receivers "
+             "beyond the transition on curved walls.")] = "auto",
+    max_reflections: Annotated[int | None, typer.Option(
         "--max-reflections", min=0, max=200,
-        help="Most reflections per path [0-200] (a tunnel needs tens: default 30).")] = 30,
-    rays: Annotated[int, typer.Option(
+        help="Most reflections per path [0-200] (default 60 for the image method, 30 "
+             "for rays).")] = None,
+    rays: Annotated[int | None, typer.Option(
         "--rays", min=1, max=50_000_000,
-        help="Launched rays (Hammersley set) [1-5e7]. A path of length L needs about "
-             "Omega L^2 / (cross-section area) rays to be found.")] = 100_000,
+        help="Launched rays (Hammersley set) [1-5e7]; default from the farthest receiver "
+             "rays must reach: 4 Omega L^2 / (cross-section area), at most 4e6.")] = None,
+    transition: Annotated[float | None, typer.Option(
+        "--transition", metavar="M",
+        help="Hybrid: distance along the axis from the transmitter where modes take over "
+             "[m] (default D^2 / lambda, D the width or diameter).")] = None,
+    modes: Annotated[int, typer.Option(
+        "--modes", min=2, max=400, help="Hybrid: number of modes [2-400].")] = 60,
     antenna: Annotated[str, typer.Option(
         "--antenna", metavar="iso:V|iso:H",
         help="Isotropic antennas at both ends, V or H polarised.")] = "iso:V",
@@ -97,12 +115,12 @@ def tunnel(
                                       help="Output folder (created).")] = Path("tunnel-out"),
     as_json: opt.Json = False,
 ) -> None:
-    """Paths, received power along the axis and the CIR of a tunnel (ray launching with
-    exact-path refinement)."""
-    from raypath.simulator.io.paths_io import shortened_note
+    """Paths, received power along the axis and the CIR of a tunnel: the exact image
+    method (flat straight walls), ray launching with exact-path refinement (curved
+    walls), or rays then modes (hybrid, far receivers on curved walls)."""
     from raypath.simulator.io.tunnel_file import load_tunnel
-    from raypath.simulator.io.tunnel_io import write_tunnel_results
-    from raypath.simulator.tunnel.solver import TunnelSolver
+    from raypath.simulator.io.tunnel_io import write_hybrid_results, write_tunnel_results
+    from raypath.simulator.tunnel.method import plan_tunnel
 
     report = Report("tunnel", as_json)
     with user_errors():
@@ -125,36 +143,92 @@ def tunnel(
         report.warn_all(info["warnings"])
         for mat in tun.materials.values():
             report.warn_all(mat.validity_warnings(f))
-        solver = TunnelSolver(max_reflections=max_reflections, rays=rays,
-                              cone_half_angle_deg=cone, min_power_db=min_power_db,
-                              budget_s=budget)
+        check_number(transition, "--transition", "m", 0.0, low_open=True)
+        plan = plan_tunnel(tun, tx_p, rxs, f, method, max_reflections=max_reflections,
+                           rays=rays, cone_half_angle_deg=cone, transition_m=transition)
+        solver = plan.solver(budget_s=budget, min_power_db=min_power_db, n_modes=modes)
+        report.say(f"method {plan.method}: {plan.reason}")
         with progress_bar(f"tunnel {info['name']}") as progress:
             result = solver(tun, tx_p, rxs, frequency_hz=f, progress=progress)
+        meta = {"tunnel_file": info["file"], "name": info["name"]}
         try:
-            files = write_tunnel_results(folder, result, f, pol, k_rx,
-                                         metadata={"tunnel_file": info["file"],
-                                                   "name": info["name"]})
+            if plan.method == "hybrid":
+                files = write_hybrid_results(folder, result, tun, tx_p, f, pol, k_rx,
+                                             info["name"])
+            else:
+                files = write_tunnel_results(folder, result, f, pol, k_rx, metadata=meta)
         except OSError as exc:
             raise RaypathError(f"--out {str(out)!r}: cannot write the results "
                                f"({exc.strerror or exc})") from None
         report.files += [str(p) for p in files.values()]
-    st = result.stats
-    report.say(f"{result.num_paths} paths to {rxs.shape[0]} receivers "
-               f"({st.get('candidates', 0)} candidates from {rays} rays, "
-               f"{st.get('merged_duplicates', 0)} duplicates merged, "
-               f"{st.get('not_converged', 0)} not converged) in "
-               f"{st.get('t_total_s', 0.0):.1f} s")
-    report.warn_all(st.get("warnings", []))
-    counts = np.bincount(result.rx, minlength=rxs.shape[0])
-    if np.any(counts == 0):
-        report.warn(f"{int(np.sum(counts == 0))} of {rxs.shape[0]} receivers got no path "
-                    f"(raise --rays or --max-reflections)")
-    report.warn_all([shortened_note(result.num_paths)])
+    fields = _summary(plan, result, rxs.shape[0], report, k_rx)
     for path in files.values():
         report.say(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
-    report.finish(folder, tunnel=info["name"], frequency_hz=f, polarization=pol,
-                  paths=result.num_paths, paths_per_receiver=counts.tolist(),
+    report.finish(folder, tunnel=info["name"], frequency_hz=f, polarization=pol, **fields)
+
+
+def _summary(plan, result, n_rx: int, report: Report, report_cir: int) -> dict:
+    """Say what ran and how complete it is; the fields of summary.json."""
+    from raypath.simulator.io.paths_io import shortened_note
+    from raypath.simulator.io.tunnel_io import MAX_SAVED_REFLECTIONS
+
+    fields: dict = {"method": plan.to_dict()}
+    if plan.method == "hybrid":
+        st = result.stats
+        ray_st = st.get("ray_stats", {})
+        near = int(np.sum(result.method == "rays"))
+        cont = result.continuity
+        report.say(f"{near} receivers by rays, {n_rx - near} by {result.modes.beta.size} modes "
+                   f"beyond {result.transition_m:.1f} m, in {st['t_total_s']:.1f} s; rays and "
+                   f"modes differ by {_fmt_db(cont.get('window_difference_db_V'))} (V) / "
+                   f"{_fmt_db(cont.get('window_difference_db_H'))} (H) of cross-section "
+                   f"power over {cont['window_m'][0]:.0f}-{cont['window_m'][1]:.0f} m")
+        report.warn_all(ray_st.get("warnings", []) + result.ray_paths.stats.get("warnings", []))
+        fields.update(transition_m=result.transition_m, continuity=cont,
+                      receivers_by_method={"rays": near, "modes": n_rx - near},
+                      modes={"count": int(result.modes.beta.size),
+                             "attenuation_db_per_m":
+                                 result.modes.attenuation_db_per_m[:10].tolist(),
+                             "polarization": result.modes.polarization()[:10].tolist()},
+                      completeness=result.ray_paths.stats.get("completeness"),
+                      stats={k: v for k, v in st.items() if k != "ray_stats"},
+                      ray_stats={k: v for k, v in result.ray_paths.stats.items()
+                                 if k != "warnings"})
+        return fields
+    st = result.stats
+    counts = np.bincount(result.rx, minlength=n_rx)
+    if plan.method == "image":
+        report.say(f"{result.num_paths} paths to {n_rx} receivers (image method, complete: "
+                   f"{counts[0]} per receiver up to {plan.max_reflections} reflections) in "
+                   f"{st.get('t_total_s', 0.0):.1f} s")
+    else:
+        report.say(f"{result.num_paths} paths to {n_rx} receivers "
+                   f"({st.get('candidates', 0)} candidates from {plan.rays} rays, "
+                   f"{st.get('merged_duplicates', 0)} duplicates merged, "
+                   f"{st.get('not_converged', 0)} not converged) in "
+                   f"{st.get('t_total_s', 0.0):.1f} s; estimated completeness "
+                   f"{st.get('completeness', float('nan')):.3f}")
+    report.warn_all(st.get("warnings", []))
+    if np.any(counts == 0):
+        report.warn(f"{int(np.sum(counts == 0))} of {n_rx} receivers got no path "
+                    f"(raise --rays or --max-reflections)")
+    k = int(np.max(result.num_interactions, initial=0)) if result.num_paths else 0
+    if plan.method == "image" and result.num_paths * max(k, 1) > MAX_SAVED_REFLECTIONS:
+        saved = int(counts[report_cir])
+        report.warn(f"paths.npz and paths.json hold receiver {report_cir}'s {saved} paths "
+                    f"only ({result.num_paths:,} paths x {k} reflections exceed "
+                    f"{MAX_SAVED_REFLECTIONS:.0e} entries); axis_power.csv has every receiver")
+        fields["saved_receivers"] = [int(report_cir)]
+    else:
+        report.warn_all([shortened_note(result.num_paths)])
+    fields.update(paths=result.num_paths, paths_per_receiver=counts.tolist(),
+                  completeness=st.get("completeness"),
                   stats={k: v for k, v in st.items() if k != "warnings"})
+    return fields
+
+
+def _fmt_db(x) -> str:
+    return "n/a" if x is None else f"{x:+.2f} dB"
 
 
 def _tunnel_transmitter(tx: str | None, info: dict) -> np.ndarray:

@@ -261,7 +261,10 @@ class ImageTunnelSolver:
                                    f"got {self.max_reflections!r}")
 
     def __call__(self, tunnel: Tunnel, transmitters: npt.ArrayLike,
-                 receivers: npt.ArrayLike) -> "ImageTunnelPaths":
+                 receivers: npt.ArrayLike, frequency_hz: float | None = None, *,
+                 progress=None) -> "ImageTunnelPaths":
+        """Every image path to each receiver (``frequency_hz`` and ``progress`` are
+        accepted for the interface of :class:`.solver.TunnelSolver` and not needed)."""
         from raypath.simulator.tunnel.solver import _check_inside
 
         t0 = time.perf_counter()

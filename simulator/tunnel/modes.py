@@ -234,15 +234,16 @@ class Bend:
 
 @dataclass(frozen=True)
 class TunnelModes:
-    """Modes of one polarisation of a tunnel cross-section at one frequency.
+    """Vector modes of a tunnel cross-section at one frequency, straight or in a bend.
 
     ``beta`` (J,) complex propagation constants [rad/m] per unit axis (arc) length,
-    ``exp(-j beta s)`` with ``Im(beta) < 0``; ``psi`` (N, J) the profiles on the mesh
-    nodes, normalised ``psi^T M psi = 1``; sorted by attenuation.
+    ``exp(-j beta s)`` with ``Im(beta) < 0``, least attenuated first; ``psi`` (2N, J)
+    the transverse field on the mesh nodes, lateral components (``E . left``) on the
+    first N rows and vertical ones (``E . z``) on the last N, normalised
+    ``psi^T M psi = 1`` with ``M`` (2N, 2N) the block mass matrix :attr:`mass`.
     """
 
     frequency_hz: float
-    polarization: str
     mesh: CrossSectionMesh
     beta: npt.NDArray[np.complex128]
     psi: npt.NDArray[np.complex128]
@@ -260,9 +261,46 @@ class TunnelModes:
         k = 2 * np.pi * self.frequency_hz / SPEED_OF_LIGHT
         return np.sqrt(k * k - self.beta ** 2)
 
+    @property
+    def vertical_share(self) -> FloatArray:
+        """Share of each mode's power in its vertical component (J,) [0, 1]: near 1 for
+        a V-polarised mode, near 0 for an H one, between for TE0m/TM0m-like modes."""
+        n = self.mesh.nodes.shape[0]
+        m1 = self.mass[:n, :n]
+        pu = np.real(np.einsum("ij,ij->j", np.conj(self.psi[:n]), m1 @ self.psi[:n]))
+        pv = np.real(np.einsum("ij,ij->j", np.conj(self.psi[n:]), m1 @ self.psi[n:]))
+        return pv / (pu + pv)
+
+    def polarization(self) -> np.ndarray:
+        """``"V"`` or ``"H"`` by the dominant component of each mode (J,)."""
+        return np.where(self.vertical_share >= 0.5, "V", "H")
+
     def evaluate(self, points_uv: npt.ArrayLike) -> npt.NDArray[np.complex128]:
-        """Mode profiles at cross-section points (n, 2) [m] -> (n, J)."""
-        return self.mesh.interpolation(points_uv) @ self.psi
+        """Mode fields at cross-section points (n, 2) [m] -> (n, 2, J): lateral and
+        vertical components."""
+        interp = self.mesh.interpolation(points_uv)
+        n = self.mesh.nodes.shape[0]
+        return np.stack([interp @ self.psi[:n], interp @ self.psi[n:]], axis=1)
+
+    def amplitudes(self, field_u: npt.ArrayLike, field_v: npt.ArrayLike,
+                   mesh: CrossSectionMesh | None = None,
+                   weights: sp.spmatrix | None = None) -> npt.NDArray[np.complex128]:
+        """Modal amplitudes (J,) of a transverse field given by its lateral and vertical
+        components at the nodes of ``mesh`` (default: the modes' own), by Galerkin
+        projection ``G c = psi^T W F`` with ``G = psi^T W psi`` (so that degenerate
+        modes, which ARPACK returns in any combination, are handled). ``weights``: the
+        (N, N) mass matrix of ``mesh`` with the bend weight (default the modes')."""
+        n = self.mesh.nodes.shape[0]
+        if mesh is None:
+            psi_u, psi_v = self.psi[:n], self.psi[n:]
+            w = self.mass[:n, :n]
+        else:
+            interp = self.mesh.interpolation(mesh.nodes)
+            psi_u, psi_v = interp @ self.psi[:n], interp @ self.psi[n:]
+            w = weights
+        rhs = psi_u.T @ (w @ np.asarray(field_u)) + psi_v.T @ (w @ np.asarray(field_v))
+        gram = psi_u.T @ (w @ psi_u) + psi_v.T @ (w @ psi_v)
+        return np.linalg.solve(gram, rhs)
 
 
 def _assemble(mesh: CrossSectionMesh, rho_fn):
@@ -294,18 +332,23 @@ def _assemble(mesh: CrossSectionMesh, rho_fn):
 
 
 def solve_modes(profile: RectangularProfile | CircularProfile, materials: dict,
-                frequency_hz: float, polarization: str, n_modes: int = 30,
-                spacing: float | None = None, bend: Bend | None = None) -> TunnelModes:
-    """The ``n_modes`` least attenuated modes of one polarisation (``"V"``: E vertical,
-    ``"H"``: E lateral) of a tunnel profile with walls of ``materials`` (by role) at
-    ``frequency_hz`` [Hz], straight or in a ``bend``.
+                frequency_hz: float, n_modes: int = 60, spacing: float | None = None,
+                bend: Bend | None = None) -> TunnelModes:
+    """The ``n_modes`` least attenuated vector modes of a tunnel profile with walls of
+    ``materials`` (by role) at ``frequency_hz`` [Hz], straight or in a ``bend``.
+
+    The transverse field ``E = (E_u, E_v)`` has each component solve the Helmholtz
+    equation, coupled by the tensor impedance condition of the walls,
+    ``dE/dn_out = -j k N^-1 E`` with ``N = nu_TM n n^T + nu_TE t t^T`` (normal ``n`` and
+    tangent ``t`` of the wall in the cross-section): to first order this gives the
+    EH, TE0m and TM0m modes of Marcatili and Schmeltzer in a circle (TE01 with
+    ``nu_TE`` only, the least attenuated for eps_r > 4.08) and Emslie's EH_mn in a
+    rectangle (where the components decouple).
 
     ``spacing`` [m]: mesh node spacing (default: the smaller of ``a / 40`` for the
     half-width ``a`` and a tenth of the gallery-layer thickness
     ``(R / (2 k^2))^(1/3)`` in a bend).
     """
-    if polarization not in ("V", "H"):
-        raise TunnelInputError(f"polarization must be 'V' or 'H', got {polarization!r}")
     f = float(frequency_hz)
     if not (np.isfinite(f) and f > 0):
         raise TunnelInputError(f"frequency must be positive and finite, got {frequency_hz!r}")
@@ -318,31 +361,42 @@ def solve_modes(profile: RectangularProfile | CircularProfile, materials: dict,
     mesh = cross_section_mesh(profile, spacing)
     rho_fn = (lambda u: np.ones_like(u)) if bend is None else bend.rho
     stiff, m_rho, m_inv = _assemble(mesh, rho_fn)
-    # Robin term: int rho (j k / nu) psi v over the boundary edges
+    n = mesh.nodes.shape[0]
+    # wall term: int rho j k E^T N^-1 W over the boundary edges (edge mass L/6 [2 1; 1 2])
     pe = mesh.nodes[mesh.edges]
     length = np.linalg.norm(pe[:, 1] - pe[:, 0], axis=1)
-    nu_e = np.empty(mesh.edges.shape[0], dtype=np.complex128)
-    pol_axis = 1 if polarization == "V" else 0
+    inv_te = np.empty(mesh.edges.shape[0], dtype=np.complex128)
+    inv_tm = np.empty(mesh.edges.shape[0], dtype=np.complex128)
     for role in np.unique(mesh.edge_role):
         sel = mesh.edge_role == role
         te, tm = wall_nu(materials[role], f)
-        n_pol2 = mesh.edge_normal[sel, pol_axis] ** 2
-        nu_e[sel] = n_pol2 * tm + (1.0 - n_pol2) * te
-    coef = rho_fn(pe.mean(axis=1)[:, 0]) * 1j * k / nu_e * length / 6.0
-    er = np.concatenate([mesh.edges[:, [0, 0, 1, 1]]], axis=0).ravel()
-    ec = mesh.edges[:, [0, 1, 0, 1]].ravel()
-    ev = (coef[:, None] * np.array([2.0, 1.0, 1.0, 2.0])[None, :]).ravel()
-    n = mesh.nodes.shape[0]
-    robin = sp.csr_matrix((ev, (er, ec)), shape=(n, n))
-    op = (k * k * (m_rho - m_inv) - stiff - robin).tocsc()
+        inv_te[sel], inv_tm[sel] = 1.0 / te, 1.0 / tm
+    nrm = mesh.edge_normal
+    tan = np.stack([-nrm[:, 1], nrm[:, 0]], axis=1)
+    tensor = (inv_tm[:, None, None] * nrm[:, :, None] * nrm[:, None, :]
+              + inv_te[:, None, None] * tan[:, :, None] * tan[:, None, :])   # (E, 2, 2)
+    scale = rho_fn(pe.mean(axis=1)[:, 0]) * 1j * k * length / 6.0
+    local = np.array([[2.0, 1.0], [1.0, 2.0]])
+    rows, cols, vals = [], [], []
+    for ci in range(2):
+        for cj in range(2):
+            for a_ in range(2):
+                for b_ in range(2):
+                    rows.append(mesh.edges[:, a_] + ci * n)
+                    cols.append(mesh.edges[:, b_] + cj * n)
+                    vals.append(scale * tensor[:, ci, cj] * local[a_, b_])
+    wall = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(2 * n, 2 * n))
+    block = lambda x: sp.block_diag([x, x], format="csr")      # noqa: E731
+    mass = block(m_inv)
+    op = (k * k * (block(m_rho) - mass) - block(stiff) - wall).tocsc()
     sigma = 0.0 if bend is None else k * k * ((1.0 + a / bend.radius) ** 2 - 1.0)
-    j = int(min(max(n_modes, 1), n - 2))
-    lam, vec = spla.eigs(op, k=j, M=m_inv.tocsc(), sigma=sigma, which="LM")
+    j = int(min(max(n_modes, 1), 2 * n - 2))
+    lam, vec = spla.eigs(op, k=j, M=mass.tocsc(), sigma=sigma, which="LM")
     beta = np.sqrt(k * k + lam.astype(np.complex128))
     beta = np.where(beta.real < 0, -beta, beta)
     order = np.argsort(-beta.imag)                          # least attenuated first
     beta, vec = beta[order], vec[:, order]
-    norm = np.sqrt(np.einsum("ij,ij->j", vec, m_inv @ vec))
-    psi = vec / norm[None, :]
-    return TunnelModes(frequency_hz=f, polarization=polarization, mesh=mesh, beta=beta,
-                       psi=psi, mass=m_inv, bend=bend)
+    norm = np.sqrt(np.einsum("ij,ij->j", vec, mass @ vec))
+    return TunnelModes(frequency_hz=f, mesh=mesh, beta=beta, psi=vec / norm[None, :],
+                       mass=mass, bend=bend)

@@ -59,17 +59,19 @@ def transverse_basis(d: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 
 def hammersley_directions(n: int, axis: npt.ArrayLike = (1.0, 0.0, 0.0),
-                          half_angle_rad: float = np.pi) -> tuple[FloatArray, float]:
+                          half_angle_rad: float = np.pi,
+                          shift: tuple[float, float] = (0.0, 0.0)) -> tuple[FloatArray, float]:
     """``n`` unit directions (n, 3) of a Hammersley set, uniform in solid angle over the
     cone of ``half_angle_rad`` about ``axis`` (pi: the whole sphere), and its solid
-    angle [sr]."""
+    angle [sr]. ``shift`` (in [0, 1)^2) rotates the unit-square points modulo 1
+    (Cranley-Patterson): a shifted set is an independent set of the same quality."""
     if n < 1:
         raise TunnelInputError(f"rays must be >= 1, got {n}")
     if not (0.0 < half_angle_rad <= np.pi):
         raise TunnelInputError("cone half-angle must lie in (0, 180] degrees")
     i = np.arange(n, dtype=np.int64)
-    u = (i + 0.5) / n
-    v = _radical_inverse_base2(i)
+    u = np.mod((i + 0.5) / n + shift[0], 1.0)
+    v = np.mod(_radical_inverse_base2(i) + shift[1], 1.0)
     cmin = np.cos(half_angle_rad)
     cos_t = 1.0 - u * (1.0 - cmin)
     sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t * cos_t))

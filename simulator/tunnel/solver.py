@@ -167,6 +167,14 @@ class TunnelSolver:
     budget_s : float, optional
         Refuse a launch estimated to take longer [s] (:mod:`raypath.simulator.budget`;
         default ``RAYPATH_BUDGET_S`` or one hour).
+    completeness_threshold : float
+        Warn (``stats["warnings"]``) when a receiver's estimated completeness
+        (:func:`launch_completeness`) is below this (default 0.99).
+
+    The launch is made of two independent halves of ``rays`` (the second a shifted
+    Hammersley set), whose paths are merged; the run's ``stats`` carry
+    ``completeness_per_receiver``, ``completeness`` (its minimum), ``rays_rule`` (the ``Omega L^2 / A`` estimate of the rays that the
+    farthest receiver needs, :func:`rays_needed`) and a warning when either falls short.
     """
 
     max_reflections: int = 30
@@ -180,6 +188,7 @@ class TunnelSolver:
     continuation: float = 1.0
     direction_bin: float = 30.0
     budget_s: float | None = None
+    completeness_threshold: float = 0.99
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_reflections, (int, np.integer)) and
@@ -227,37 +236,44 @@ class TunnelSolver:
         report = progress or (lambda stage, frac: None)
         stats: dict = {"rays": int(self.rays), "max_reflections": int(self.max_reflections)}
 
-        # 1. launch
+        # 1. launch: two independent halves (the second a shifted Hammersley set) whose
+        # common paths give the completeness estimate (:func:`launch_completeness`)
         loc = tunnel.locate(tx[None, :])
         _, tangent = tunnel.axis_point(loc["s"])
         half = np.pi if self.cone_half_angle_deg is None else np.radians(self.cone_half_angle_deg)
-        if half >= np.pi - 1e-12:
-            dirs, omega = hammersley_directions(self.rays, tangent[0], np.pi)
-        else:
-            n_fw = (self.rays + 1) // 2
-            d1, om = hammersley_directions(n_fw, tangent[0], half)
-            d2, _ = hammersley_directions(self.rays - n_fw, -tangent[0], half) if \
-                self.rays > n_fw else (np.zeros((0, 3)), 0.0)
-            dirs = np.concatenate([d1, d2])
-            omega = om * (1.0 if self.rays == n_fw else 2.0)
-        alpha = np.sqrt(omega / dirs.shape[0])
-        stats["alpha_rad"] = float(alpha)
+        n_rays = int(self.rays)
+        split = [n_rays] if n_rays < 4 else [(n_rays + 1) // 2, n_rays // 2]
         report("launching", 0.0)
-        cands = self._launch(tunnel, tx, rxs, dirs, alpha, frequency_hz, stats)
+        parts = []
+        for tag, (n_part, shift) in enumerate(zip(split, [(0.0, 0.0), HALF_SHIFT])):
+            dirs, omega = _launch_directions(n_part, tangent[0], half, shift)
+            alpha = np.sqrt(omega / dirs.shape[0])
+            c = self._launch(tunnel, tx, rxs, dirs, alpha, frequency_hz, stats,
+                             bin_alpha=np.sqrt(omega / n_rays))
+            c["tag"] = np.full(c["rx"].size, 1 << tag, dtype=np.int64)
+            parts.append(c)
+            stats[f"candidates_launch{tag}"] = int(c["rx"].size)
+        cands = {k: np.concatenate([c[k] for c in parts]) for k in parts[0]}
+        stats["alpha_rad"] = float(np.sqrt(omega / n_rays))
         stats["t_launch_s"] = time.perf_counter() - t_start
         report("refining", 0.4)
 
         # 2. refine
         t1 = time.perf_counter()
-        paths = self._refine(tunnel, tx, rxs, cands, stats, tangent[0])
+        paths, found_by = self._refine(tunnel, tx, rxs, cands, stats, tangent[0])
         stats["t_refine_s"] = time.perf_counter() - t1
+        stats["completeness_per_receiver"] = launch_completeness(
+            rxs.shape[0], paths["rx"], found_by) if len(split) == 2 else \
+            np.full(rxs.shape[0], np.nan)
+        _completeness_report(tunnel, tx, rxs, omega, n_rays, self.completeness_threshold,
+                             stats)
         stats["t_total_s"] = time.perf_counter() - t_start
         report("done", 1.0)
         return TunnelPaths(tunnel=tunnel, transmitters=readonly(tx[None, :]),
                            receivers=readonly(rxs), stats=stats, **{k: readonly(v) for k, v in paths.items()})
 
     # -- stage 1 --------------------------------------------------------------------
-    def _launch(self, tunnel, tx, rxs, dirs, alpha, f_thr, stats) -> dict:
+    def _launch(self, tunnel, tx, rxs, dirs, alpha, f_thr, stats, bin_alpha=None) -> dict:
         """Trace the launched rays freely and collect every (ray, receiver) whose
         reception sphere a segment (or its continuation) passes; one candidate per
         receiver, reflection sequence and direction bin, the nearest miss first."""
@@ -268,15 +284,16 @@ class TunnelSolver:
         floor, power_fn = _power_threshold(tunnel, self.min_power_db, f_thr)
         tr = trace_free(tunnel, tx, dirs, np.full(n, kmax), spheres.collect, power_floor=floor,
                         power_fn=power_fn, history=history)
-        stats.update({f"launch_{k}": v for k, v in tr.items()})
+        for k, v in tr.items():
+            stats[f"launch_{k}"] = stats.get(f"launch_{k}", 0) + v
         if not spheres.found:
             stats["candidates_raw"] = 0
             return {"ray": np.zeros(0, int), "rx": np.zeros(0, int), "order": np.zeros(0, int),
                     "seq": np.zeros((0, max(kmax, 1)), int), "dir": np.zeros((0, 3)),
                     "h1": np.zeros(0, np.uint64), "h2": np.zeros(0, np.uint64)}
         ray, rx_i, order, h1, h2, miss = (np.concatenate(x) for x in zip(*spheres.found))
-        stats["candidates_raw"] = int(ray.size)
-        dbin = np.floor(dirs[ray] / (self.direction_bin * alpha)).astype(np.int64)
+        stats["candidates_raw"] = stats.get("candidates_raw", 0) + int(ray.size)
+        dbin = np.floor(dirs[ray] / (self.direction_bin * (bin_alpha or alpha))).astype(np.int64)
         keys = np.stack([rx_i, order, h1.view(np.int64), h2.view(np.int64),
                          dbin[:, 0], dbin[:, 1], dbin[:, 2]], axis=1)
         srt = np.lexsort((miss,) + tuple(keys[:, c] for c in range(keys.shape[1] - 1, -1, -1)))
@@ -284,7 +301,7 @@ class TunnelSolver:
         first = np.ones(srt.size, dtype=bool)
         first[1:] = np.any(ks[1:] != ks[:-1], axis=1)
         pick = srt[first]
-        stats["candidates"] = int(pick.size)
+        stats["candidates"] = stats.get("candidates", 0) + int(pick.size)
         return {"ray": ray[pick], "rx": rx_i[pick], "order": order[pick],
                 "seq": history[ray[pick]], "dir": dirs[ray[pick]], "h1": h1[pick], "h2": h2[pick]}
 
@@ -304,9 +321,13 @@ class TunnelSolver:
         # one path: keep one before the (costlier) validation
         qd = np.round(d[idx] / (1e-7 + 1e3 * self.tolerance)).astype(np.int64)
         key = np.stack([c["rx"][idx], order[idx], qd[:, 0], qd[:, 1], qd[:, 2]], axis=1)
-        _, first = np.unique(key, axis=0, return_index=True)
+        _, first, group = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        tags = np.zeros(first.size, dtype=np.int64)
+        np.bitwise_or.at(tags, group.ravel(), c["tag"][idx])
         stats["same_direction"] = int(idx.size - first.size)
-        idx = idx[np.sort(first)]
+        srt_first = np.argsort(first)
+        idx = idx[first[srt_first]]
+        tags = tags[srt_first]
         # 3. validate by free tracing of the converged directions
         valid, hist, vh1, vh2 = self._validate(tunnel, tx, rx[idx], d[idx], order[idx], L[idx])
         stats["rejected_invalid"] = int((~valid).sum())
@@ -317,13 +338,16 @@ class TunnelSolver:
         h2_all = np.zeros(m, dtype=np.uint64)
         h1_all[idx], h2_all[idx] = vh1, vh2
         idx = idx[valid]
+        tags = tags[valid]
         fin = trace_sequence(tunnel, tx, d[idx], seq[idx], order[idx], rx[idx], details=True)
         rx_i = c["rx"][idx]
         length = fin["length"]
         # 4. merge duplicates
-        sel = self._merge_duplicates(rx_i, h1_all[idx].view(np.int64),
-                                     h2_all[idx].view(np.int64), order[idx], length, d[idx],
-                                     L[idx], J[idx], stats)
+        sel, grp = self._merge_duplicates(rx_i, h1_all[idx].view(np.int64),
+                                          h2_all[idx].view(np.int64), order[idx], length,
+                                          d[idx], L[idx], J[idx], stats)
+        found_by = np.zeros(sel.size, dtype=np.int64)
+        np.bitwise_or.at(found_by, grp, tags)
         stats["paths"] = int(sel.size)
         k = max(int(order[idx].max(initial=0)), 1) if idx.size else 1
         return {"rx": rx_i[sel], "num_interactions": order[idx][sel],
@@ -332,7 +356,7 @@ class TunnelSolver:
                 "normals": fin["normals"][sel][:, :k], "cos_inc": fin["cos_inc"][sel][:, :k],
                 "d_launch": d[idx][sel], "d_arrival": fin["d_last"][sel],
                 "length_m": length[sel], "tube_det": fin["det"][sel],
-                "caustics": fin["caustics"][sel]}
+                "caustics": fin["caustics"][sel]}, found_by
 
     def _levenberg_marquardt(self, tunnel, tx, rx, c, axis, stats):
         """Launch directions ``d`` (m, 3) that send each candidate's reflection sequence
@@ -387,10 +411,12 @@ class TunnelSolver:
                 f"converging in {self.max_iterations} iterations; paths may be missing "
                 f"there (raise max_iterations)")
 
-    def _merge_duplicates(self, rx_i, h1, h2, order, length, d, L, J, stats) -> np.ndarray:
-        """Indices of the distinct paths, sorted by receiver then length: paths of one
-        receiver with the same sequence (hashes ``h1``, ``h2``), lengths within
-        ``merge_tolerance_m`` and launch directions within the converged band are one."""
+    def _merge_duplicates(self, rx_i, h1, h2, order, length, d, L, J, stats
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """Indices of the distinct paths, sorted by receiver then length, and for every
+        input the position of its path in that list: paths of one receiver with the
+        same sequence (hashes ``h1``, ``h2``), lengths within ``merge_tolerance_m`` and
+        launch directions within the converged band are one."""
         srt = np.lexsort((length, h2, h1, order, rx_i))
         keep = np.ones(srt.size, dtype=bool)
         same = (rx_i[srt][1:] == rx_i[srt][:-1]) & (h1[srt][1:] == h1[srt][:-1]) & \
@@ -410,7 +436,12 @@ class TunnelSolver:
         keep[1:] = ~(same & close)
         stats["merged_duplicates"] = int((~keep).sum())
         sel = srt[keep]
-        return sel[np.lexsort((length[sel], rx_i[sel]))]
+        final = np.lexsort((length[sel], rx_i[sel]))
+        position = np.empty(final.size, dtype=np.int64)
+        position[final] = np.arange(final.size)
+        group = np.empty(srt.size, dtype=np.int64)
+        group[srt] = position[np.cumsum(keep) - 1]
+        return sel[final], group
 
     def _validate(self, tunnel, tx, rx, d, order, L) -> tuple[np.ndarray, np.ndarray,
                                                               np.ndarray, np.ndarray]:
@@ -503,6 +534,90 @@ class _ReceptionSpheres:
             return
         seg, rx_i, miss = seg[hit], rx_i[hit], dist[hit] / r_pair[hit]
         self.found.append((sg.ray[seg], rx_i, sg.order[seg], sg.h1[seg], sg.h2[seg], miss))
+
+
+RAYS_RULE_FACTOR = 4.0
+"""Safety factor of :func:`rays_needed` over one ray per image cell."""
+
+MAX_AUTO_RAYS = 4_000_000
+"""Most rays that :func:`rays_needed` proposes as a default launch."""
+
+
+def rays_needed(tunnel: Tunnel, tx: npt.ArrayLike, receivers: npt.ArrayLike,
+                omega_sr: float) -> int:
+    """Rays to launch into ``omega_sr`` [sr] so that the farthest receiver's paths are
+    found: ``RAYS_RULE_FACTOR * Omega L^2 / A`` with ``L`` the largest transmitter-receiver
+    distance [m] and ``A`` the profile's cross-section area [m^2] (one ray per image cell
+    of the walls at distance L, times a safety factor)."""
+    from raypath.simulator.tunnel.modes import cross_section_mesh
+
+    rx = np.atleast_2d(np.asarray(receivers, dtype=np.float64))
+    length = float(np.max(np.linalg.norm(rx - np.asarray(tx, float).reshape(1, 3), axis=1)))
+    prof = tunnel.profile
+    if hasattr(prof, "width"):
+        area = prof.width * prof.height
+    else:
+        area = cross_section_mesh(prof, prof.radius / 10.0).area
+    return int(np.ceil(RAYS_RULE_FACTOR * omega_sr * max(length, 1.0) ** 2 / area))
+
+
+HALF_SHIFT = (0.5, 0.6180339887498949)
+"""Cranley-Patterson shift of the second half of every launch (golden-ratio offset)."""
+
+
+def _launch_directions(n: int, axis: FloatArray, half: float, shift) -> tuple[FloatArray, float]:
+    """``n`` launch directions over the sphere, or half each way in the two cones of
+    half-angle ``half`` [rad] about ``axis``, and their total solid angle [sr]."""
+    if half >= np.pi - 1e-12:
+        return hammersley_directions(n, axis, np.pi, shift)
+    n_fw = (n + 1) // 2
+    d1, om = hammersley_directions(n_fw, axis, half, shift)
+    if n == n_fw:
+        return d1, om
+    d2, _ = hammersley_directions(n - n_fw, -axis, half, shift)
+    return np.concatenate([d1, d2]), 2.0 * om
+
+
+def launch_completeness(n_rx: int, rx: np.ndarray, found_by: np.ndarray) -> FloatArray:
+    """Estimated share of each receiver's exact paths that the launch found (M,) [0, 1].
+
+    The launch is two independent halves (the second a shifted Hammersley set);
+    ``found_by`` (P,) has bit 0 set for the paths the first half found and bit 1 for
+    the second's. With ``n1``, ``n2`` and ``n12`` paths found by the first, the second
+    and both, the capture-recapture (Lincoln-Petersen, Chapman's unbiased form)
+    estimate of the number of paths is ``N = (n1 + 1)(n2 + 1) / (n12 + 1) - 1``, and
+    the union's completeness is ``n_union / N`` (capped at 1). Paths that both halves
+    find easily count once each; paths that only a denser launch would find show up as
+    paths found by one half only. Paths that neither half could find at all (a
+    sequence below the density of both) bias the estimate upwards, which is why the
+    rule :func:`rays_needed` is checked as well.
+    """
+    n1 = np.bincount(rx, weights=(found_by & 1) > 0, minlength=n_rx)
+    n2 = np.bincount(rx, weights=(found_by & 2) > 0, minlength=n_rx)
+    n12 = np.bincount(rx, weights=found_by == 3, minlength=n_rx)
+    union = np.bincount(rx, minlength=n_rx).astype(float)
+    est = (n1 + 1.0) * (n2 + 1.0) / (n12 + 1.0) - 1.0
+    out = np.where(est > 0, np.minimum(union / np.maximum(est, 1e-300), 1.0), 0.0)
+    return np.where(union > 0, out, 0.0)
+
+
+def _completeness_report(tunnel, tx, rxs, omega, rays, threshold, stats) -> None:
+    """Completeness fields and warnings of a launch (see :class:`TunnelSolver`)."""
+    cov = np.asarray(stats["completeness_per_receiver"])
+    stats["completeness"] = float(np.nanmin(cov)) if np.any(np.isfinite(cov)) else None
+    need = rays_needed(tunnel, tx, rxs, omega)
+    stats["rays_rule"] = need
+    low = np.flatnonzero(cov < threshold)
+    if low.size:
+        stats.setdefault("warnings", []).append(
+            f"launch incomplete: estimated completeness below {threshold:g} at {low.size} of "
+            f"{cov.size} receivers (lowest {cov.min():.3f} at receiver {int(np.argmin(cov))}); "
+            f"paths are missing: the rule Omega L^2 / A asks for about {need:.3g} rays, "
+            f"{rays:.3g} were launched")
+    elif rays < need / RAYS_RULE_FACTOR:
+        stats.setdefault("warnings", []).append(
+            f"{rays:.3g} rays is below one per image cell at the farthest receiver "
+            f"({need / RAYS_RULE_FACTOR:.3g}); the coverage estimate may be optimistic")
 
 
 def _power_threshold(tunnel: Tunnel, min_power_db: float | None, frequency_hz: float | None):
