@@ -32,7 +32,10 @@ Coverage maps
 Wideband channels
     :func:`channel` (-> :class:`WidebandChannel`) over a traced :class:`PathGeometry`.
 Tunnels
-    :func:`load_tunnel`, :class:`TunnelSolver` (-> :class:`TunnelPaths`).
+    :func:`load_tunnel`; :func:`plan_tunnel` (the method for the geometry, its solver);
+    :class:`ImageTunnelSolver` (flat straight walls), :class:`TunnelSolver` (ray
+    launching, -> :class:`TunnelPaths`), :class:`HybridTunnelSolver` (rays, then modes);
+    :func:`solve_modes` (numerical modes of a lossy cross-section).
 Optical wireless
     :class:`OpticalSolver` (-> :class:`ImpulseResponse`), :class:`LambertianSource`,
     :class:`OpticalReceiver`.
@@ -79,6 +82,10 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "load_tunnel": ("raypath.simulator.io.tunnel_file", "load_tunnel"),
     "TunnelSolver": ("raypath.simulator.tunnel.solver", "TunnelSolver"),
     "TunnelPaths": ("raypath.simulator.tunnel.results", "TunnelPaths"),
+    "ImageTunnelSolver": ("raypath.simulator.tunnel.images", "ImageTunnelSolver"),
+    "HybridTunnelSolver": ("raypath.simulator.tunnel.hybrid", "HybridTunnelSolver"),
+    "plan_tunnel": ("raypath.simulator.tunnel.method", "plan_tunnel"),
+    "solve_modes": ("raypath.simulator.tunnel.modes", "solve_modes"),
     # optical
     "OpticalSolver": ("raypath.simulator.optical.solver", "OpticalSolver"),
     "ImpulseResponse": ("raypath.simulator.optical.response", "ImpulseResponse"),

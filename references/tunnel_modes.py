@@ -276,10 +276,43 @@ def bend_loss_factor(width, wavelength, radius):
     ``2 c2 << 1`` (method: Marcuse, "Light Transmission Optics", 2nd ed., 1982,
     Sect. 9.3). Returns ``(factor, 2 c2)``. Used by validation/tunnel_modal.py to
     show where geometrical optics departs from the wave result (see the README).
+
+    This two-mode truncation is incomplete at the order it claims: the wall flux is
+    second order in ``c2``, and the second-order correction of the mode (its
+    ``cos(pi y / a)`` part and the coupling to ``sin(4 pi y / a)`` and beyond) adds a term
+    of the same order to the cross product with the unperturbed flux. The exact
+    factor (:func:`bend_side_wall_factor`, and the 2-D mode solver) is ``1 + 6 c2^2``:
+    twice the extra loss given here. Kept to document the discrepancy.
     """
     two_c2 = 256.0 * width**3 / (27.0 * np.pi**2 * wavelength**2 * radius)
     c2 = 0.5 * two_c2
     return (1.0 + 4.0 * c2**2) / (1.0 + c2**2), two_c2
+
+
+def bend_side_wall_factor(width, wavelength, radius, n=6000):
+    """Side-wall loss of the lowest mode in a bend over that of the straight guide,
+    from the 1-D eigenproblem of the conformally mapped guide (independent of the 2-D
+    mode solver of raypath.simulator.tunnel.modes).
+
+    ``-Y'' - (2 k^2 y / R) Y = kt^2 Y`` on ``[-a/2, a/2]`` with ``Y = 0`` at the walls
+    (the first-order wall loss goes with ``Y'^2`` there, Mahmoud and Wait 1974), by
+    second-order finite differences on ``n`` interior points; the factor is
+    ``(Y'(a/2)^2 + Y'(-a/2)^2) / int Y^2`` over its straight value ``4 pi^2 / a^3``.
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    a = float(width)
+    k = 2 * np.pi / float(wavelength)
+    y = np.linspace(-a / 2, a / 2, n + 2)[1:-1]
+    h = y[1] - y[0]
+    op = sp.diags([np.full(n - 1, -1 / h**2), 2 / h**2 - 2 * k * k * y / radius,
+                   np.full(n - 1, -1 / h**2)], [-1, 0, 1]).tocsc()
+    _, v = spla.eigsh(op, k=1, sigma=-2 * k * k * (a / 2) / radius - 1.0)
+    Y = v[:, 0] / np.sqrt(np.sum(v[:, 0] ** 2) * h)
+    d_lo = (4 * Y[0] - Y[1]) / (2 * h)                 # one-sided, second order
+    d_hi = (4 * Y[-1] - Y[-2]) / (2 * h)
+    return float((d_lo**2 + d_hi**2) / (4 * np.pi**2 / a**3))
 
 
 def gallery_db_per_m(frequency_hz, radius, height, eta_side, eta_fc, polarization):

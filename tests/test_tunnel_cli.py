@@ -16,7 +16,8 @@ from raypath.simulator.io.scenes import load_scene
 from raypath.simulator.io.tunnel_file import load_tunnel, tunnel_from_description
 from raypath.visibility.tunnel_geometry import CircularProfile, tunnel_mesh
 
-SHIPPED = ("tunnel_straight_rect", "tunnel_straight_circ", "tunnel_curved", "tunnel_curved_circ")
+SHIPPED = ("tunnel_straight_rect", "tunnel_straight_circ", "tunnel_curved", "tunnel_curved_circ",
+           "tunnel_metro_arched")
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -31,8 +32,9 @@ def test_shipped_tunnels_load_and_match_their_meshes(name):
     assert dist.max() < 1e-4                 # PLY stores float32 coordinates
     lo, hi = scene.bounds
     axis, _ = tun.axis_point([0.0, tun.length])
-    assert np.allclose(lo[2], 0.0) and hi[2] == pytest.approx(
-        3.0 if name.endswith("rect") or name == "tunnel_curved" else 3.5)
+    prof = tun.profile
+    top = prof.height if hasattr(prof, "height") else 2 * prof.radius - prof.floor_height
+    assert np.allclose(lo[2], 0.0) and hi[2] == pytest.approx(top)
     if isinstance(tun.profile, CircularProfile):
         assert scene.summary()["triangles"] == tris.shape[0]
 
@@ -144,6 +146,8 @@ def test_big_tunnel_runs_shorten_paths_json_and_say_so(tmp_path, monkeypatch):
     (["--antenna", "iso:X"], "--antenna"),
     (["--antenna", "tr38901"], "iso:V or iso:H"),
     (["--cone", "0"], "cone"),
+    (["--method", "modal"], "tunnel method must be one of"),
+    (["--transition", "-5"], "--transition"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, match):
     base = {"--frequency": "9e8", "--tx": "5,0,1.5", "--rx-line": "20,0,1.5:40,0,1.5:3",
@@ -162,7 +166,7 @@ def test_cli_receivers_along_a_curved_axis(tmp_path):
     out = tmp_path / "bend"
     r = _run(["tunnel", "tunnel_curved", "--frequency", "9e8", "--tx", "5,0,1.5",
               "--rx-axis", "190:260:3:0.2,1.4", "--max-reflections", "6", "--rays", "20000",
-              "--cone", "30", "--out", str(out)])
+              "--cone", "30", "--method", "rays", "--out", str(out)])
     assert r.exit_code == 0, r.output
     rows = list(csv.DictReader((out / "axis_power.csv").open()))
     assert [float(x["distance_m"]) for x in rows] == pytest.approx([185, 220, 255], abs=1e-6)
@@ -183,7 +187,7 @@ def test_cli_torus_bend_end_to_end(tmp_path):
     out = tmp_path / "torus"
     r = _run(["tunnel", "tunnel_curved_circ", "--frequency", "2.4e9", "--tx", "5,0.3,1.6",
               "--rx-axis", "110:150:3", "--max-reflections", "5", "--rays", "20000",
-              "--cone", "40", "--out", str(out)])
+              "--cone", "40", "--method", "rays", "--out", str(out)])
     assert r.exit_code == 0, r.output
     data = json.loads((out / "paths.json").read_text())
     names = data["metadata"]["surfaces"]

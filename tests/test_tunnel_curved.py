@@ -40,7 +40,8 @@ def test_axial_source_in_a_circular_tunnel_matches_the_closed_form():
         L = np.hypot(trans, 30.0)
         cos_psi = trans / L
         assert p.length_m[i] == pytest.approx(L, rel=1e-12)
-        assert abs(p.tube_det[i]) == pytest.approx(L * r / cos_psi, rel=1e-9)
+        # the refinement stops at a miss of 1e-9 L, which leaves det J a few 1e-9 off
+        assert abs(p.tube_det[i]) == pytest.approx(L * r / cos_psi, rel=1e-8)
         assert p.caustics[i] == (0 if near else 1)
         # rays in the horizontal plane z = zc, wall normal horizontal there: V (E along
         # z) is tangential to the wall (TE), H (E horizontal, in the plane of incidence)

@@ -122,8 +122,9 @@ def test_power_threshold_stops_weak_rays(tunnel):
     full set with identical coefficients."""
     tx = np.array([10.0, 0.3, 1.7])
     rx = np.array([[60.0, -0.5, 1.2]])
-    full = TunnelSolver(max_reflections=10, rays=8000, cone_half_angle_deg=60)(tunnel, tx, rx)
-    cut = TunnelSolver(max_reflections=10, rays=8000, cone_half_angle_deg=60,
+    full = TunnelSolver(max_reflections=10, rays=20000, cone_half_angle_deg=60)(tunnel, tx, rx)
+    assert full.stats["completeness"] == 1.0
+    cut = TunnelSolver(max_reflections=10, rays=20000, cone_half_angle_deg=60,
                        min_power_db=-20.0)(tunnel, tx, rx, frequency_hz=9e8)
     assert cut.stats["launch_power_cut"] > 0
     assert 0 < cut.num_paths < full.num_paths

@@ -168,19 +168,39 @@ def test_strong_bend_paths_turn_and_lose_as_gallery_rays(strong_bend):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="GO limit: the paths lose 2.2 dB/100 m at the side walls "
-                   "as the gallery theory says, but their tubes stop spreading (concave-wall "
-                   "focusing, receivers near the caustics of ~8 degree gallery rays) and more "
-                   "families arrive along the arc: the sum decays at 0.5 (coherent; -0.1 with "
-                   "400 000 rays) and 1.2-1.4 dB/100 m (incoherent) vs 2.73; see "
-                   "validation/README.md")
-def test_strong_bend_vertical_polarisation(strong_bend):
-    tun, p, s, R = strong_bend
-    f = 2.4e9
+def test_strong_bend_vertical_polarisation_by_the_hybrid():
+    """V polarisation in the strong bend, where the ray sum decays at 0.5 (coherent; -0.1
+    with 400 000 rays) and 1.2-1.4 dB/100 m (incoherent) instead of 2.73: the paths lose
+    2.2 dB/100 m at the side walls as the gallery theory says, but their tubes stop
+    spreading (concave-wall focusing, receivers near the caustics of ~8 degree gallery
+    rays). The hybrid method (the straight stretch by the image method, the bend's modes
+    from its entrance; simulator/tunnel/hybrid.py) gets the cross-section mean power over
+    500-1200 m of a 1250 m bend within 10 % of the straight rate plus Mahmoud and Wait's
+    gallery extra, V and H (measured -1.2 % and +6.2 %). (Over the 150-350 m of the ray
+    test the second gallery family, 8 dB/100 m in V, still takes part: +20 %.)"""
+    from raypath.simulator.tunnel.method import plan_tunnel
+
+    f, R = 2.4e9, 200.0
+    mats = {"walls": CONCRETE, "floor": CONCRETE, "ceiling": CONCRETE}
+    tun = build_tunnel(RectangularProfile(4.0, 3.0),
+                       [StraightSection(10.0), CurvedSection(R, 1250.0 / R, "left")], mats)
+    s = np.linspace(500.0, 1200.0, 11)
+    uu, vv = np.meshgrid(np.linspace(-1.8, 1.8, 7), np.linspace(0.2, 2.8, 5))
+    axis, tan = tun.axis_point(np.repeat(s, uu.size))
+    left = np.stack([-tan[:, 1], tan[:, 0], np.zeros(len(tan))], axis=1)
+    rx = axis + np.tile(uu.ravel(), s.size)[:, None] * left
+    rx[:, 2] = np.tile(vv.ravel(), s.size)
+    tx = np.array([2.0, 0.1, 1.6])
+    plan = plan_tunnel(tun, tx, rx, f)
+    assert plan.method == "hybrid" and plan.near_zone == "image"
+    res = plan.solver()(tun, tx, rx, frequency_hz=f)
     eta = CONCRETE.eta(f)
-    fit = fit_db_per_100m(s, 10 * np.log10(p.received_gain(f, "V")))
-    ref = 100 * gallery_db_per_m(f, R, 3.0, eta, eta, "V")
-    assert fit == pytest.approx(ref, rel=0.15), (fit, ref)
+    for pol in ("V", "H"):
+        mean = res.received_gain(f, pol).reshape(s.size, -1).mean(axis=1)
+        fit = fit_db_per_100m(s, 10 * np.log10(mean))
+        straight = 100 * emslie_db_per_m(f, 4.0, 3.0, eta, eta, pol)
+        ref = 100 * gallery_db_per_m(f, R, 3.0, eta, eta, pol)
+        assert fit - straight == pytest.approx(ref - straight, rel=0.10), (pol, fit, ref)
 
 
 def test_mode_sum_reference_matches_the_image_method():
@@ -225,19 +245,32 @@ def test_circular_window_is_eh11_dominated(frequency_hz):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("frequency_hz", [9e8, 2.4e9])
-@pytest.mark.xfail(strict=True, reason="ray-theory limit: the exact-path GO sum is 8-14 dB above "
-                   "the mode sum and decays at 2.08 / 2.16 (900 MHz) and 1.02 / 1.05 (2.4 GHz) "
-                   "vs 2.65 and 2.98 dB/100 m (V / H). Uniform caustic fields (Airy or Bessel "
-                   "pairs, the ring integral of simulator/tunnel/ring.py) cut the excess to "
-                   "2-5 dB but not the slope (ring: 1.32 / 1.77 and 1.45 / 2.00): each "
-                   "meridional ray stays TE or TM over all its bounces, so the ring sums "
-                   "decay at the TE and TM rates (each verified against the scalar mode sum), "
-                   "never at EH11's mean of the two, a vector-wave effect of the "
-                   "sub-wavelength focus (validation/README.md, tunnel_caustics.py)")
 def test_circular_tunnel_marcatili_schmeltzer(frequency_hz):
+    """The circular far zone by the method ``auto`` picks, the hybrid: rays up to D^2 /
+    lambda, the numerical vector modes beyond. Slope within 5 % of Marcatili-Schmeltzer
+    (measured +0.4 % at 900 MHz, -0.3 / -0.1 % at 2.4 GHz), the axis power within 1 dB of
+    the mode sum (0.26 and 0.53 dB) and rays and modes within 1 dB of each other over the
+    50 m beyond the transition. The ray engine alone decays at 2.08 / 2.16 (900 MHz) and
+    1.02 / 1.05 (2.4 GHz) vs 2.65 and 2.98 dB/100 m and lies 8-14 dB above the mode sum:
+    each meridional ray stays TE or TM over all its bounces, never at EH11's mean of the
+    two, a vector-wave effect of the sub-wavelength focus (validation/README.md,
+    tunnel_caustics.py); uniform caustic fields (the ring integral of
+    simulator/tunnel/ring.py) cut the excess but not the slope."""
+    from raypath.simulator.tunnel.method import plan_tunnel
+
     f = frequency_hz
     tun, tx, rx, x = circular_case(f)
-    fits, _ = _fits(tun, tx, rx, x, f, 250_000, 14)
-    ref = 100 * marcatili_db_per_m(f, tun.profile.radius, ROCK.eta(f))
-    for pol in ("V", "H"):
-        assert fits[pol] == pytest.approx(ref, rel=0.10), (pol, fits[pol], ref)
+    plan = plan_tunnel(tun, tx, rx, f, rays=60_000, cone_half_angle_deg=14)
+    assert plan.method == "hybrid"
+    res = plan.solver()(tun, tx, rx, frequency_hz=f)
+    a, zc = tun.profile.radius, tun.profile.axis_height
+    eta = ROCK.eta(f)
+    ref = 100 * marcatili_db_per_m(f, a, eta)
+    for pol, vec in (("V", [0.0, 1.0]), ("H", [1.0, 0.0])):
+        g = 10 * np.log10(res.received_gain(f, pol))
+        assert fit_db_per_100m(x, g) == pytest.approx(ref, rel=0.05), pol
+        ms = 20 * np.log10(np.abs(circular_mode_sum(f, a, eta, tx - [0, 0, zc], rx - [0, 0, zc],
+                                                    vec, vec)))
+        assert np.max(np.abs(g - ms)) < 1.0, pol
+        assert abs(res.continuity[f"window_difference_db_{pol}"]) < 1.0, res.continuity
+

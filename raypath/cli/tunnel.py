@@ -70,7 +70,7 @@ def tunnel(
     tunnel_file: Annotated[str, typer.Argument(
         metavar="TUNNEL", help="Tunnel description file, or a shipped tunnel name "
                                "(tunnel_straight_rect, tunnel_straight_circ, tunnel_curved, "
-                               "tunnel_curved_circ).")],
+                               "tunnel_curved_circ, tunnel_metro_arched).")],
     tx: opt.Tx = None,
     rx: opt.Rx = None,
     rx_line: opt.RxLine = None,
@@ -175,7 +175,6 @@ def _summary(plan, result, n_rx: int, report: Report, report_cir: int) -> dict:
     fields: dict = {"method": plan.to_dict()}
     if plan.method == "hybrid":
         st = result.stats
-        ray_st = st.get("ray_stats", {})
         near = int(np.sum(result.method == "rays"))
         cont = result.continuity
         report.say(f"{near} receivers by rays, {n_rx - near} by {result.modes.beta.size} modes "
@@ -183,7 +182,7 @@ def _summary(plan, result, n_rx: int, report: Report, report_cir: int) -> dict:
                    f"modes differ by {_fmt_db(cont.get('window_difference_db_V'))} (V) / "
                    f"{_fmt_db(cont.get('window_difference_db_H'))} (H) of cross-section "
                    f"power over {cont['window_m'][0]:.0f}-{cont['window_m'][1]:.0f} m")
-        report.warn_all(ray_st.get("warnings", []) + result.ray_paths.stats.get("warnings", []))
+        report.warn_all(st.get("warnings", []) + result.ray_paths.stats.get("warnings", []))
         fields.update(transition_m=result.transition_m, continuity=cont,
                       receivers_by_method={"rays": near, "modes": n_rx - near},
                       modes={"count": int(result.modes.beta.size),
@@ -191,7 +190,7 @@ def _summary(plan, result, n_rx: int, report: Report, report_cir: int) -> dict:
                                  result.modes.attenuation_db_per_m[:10].tolist(),
                              "polarization": result.modes.polarization()[:10].tolist()},
                       completeness=result.ray_paths.stats.get("completeness"),
-                      stats={k: v for k, v in st.items() if k != "ray_stats"},
+                      stats={k: v for k, v in st.items() if k not in ("ray_stats", "warnings")},
                       ray_stats={k: v for k, v in result.ray_paths.stats.items()
                                  if k != "warnings"})
         return fields

@@ -7,11 +7,12 @@ of bends, see :mod:`.solver`). The hybrid model splits the tunnel at a transitio
 length ``s_t`` from the transmitter, as the published hybrid models do [1]_ [2]_:
 
 1. the exact ray paths (:class:`.solver.TunnelSolver`) give the field at the receivers
-   up to ``s_t`` and, on a triangulated cross-section at ``s_t``, the field vector
-   ``F = sum_paths (J e_tx) exp(-j 2 pi f tau)``, in its lateral (to the left of the
-   axis) and vertical components;
-2. the transverse field is projected on the numerical vector modes of the section
-   (:mod:`.modes`: EH, TE0m, TM0m-like): ``G c = psi^T M F`` over the projection mesh;
+   up to ``s_t``;
+2. the ray field crossing the section at ``s_t`` is projected on the numerical vector
+   modes of the section (:mod:`.modes`: EH, TE0m, TM0m-like), ``G c = int F . psi dA``,
+   by the ray-tube integral over the launched rays (:mod:`.aperture`: finite at
+   caustics, the cost of tracing the rays), or, with ``projection="nodes"``, from the
+   exact paths to the nodes of a cross-section mesh (used with the image method);
 3. the modes propagate, ``exp(-j beta (s - s_t))``, and are re-projected where a
    section of another curvature begins (mode matching on the common profile);
 4. a receiver beyond ``s_t`` gets ``E = sum c psi(rx) exp(-j beta (s - s_t))``, received
@@ -19,12 +20,14 @@ length ``s_t`` from the transmitter, as the published hybrid models do [1]_ [2]_
 
 The transition defaults to ``D^2 / lambda`` (``D`` the width or diameter of the profile),
 the distance beyond which the higher modes excited by a point source have spread over
-the whole cross-section; it is clamped to the receivers' span. The two descriptions are
+the whole cross-section (the break point of Zhang's model [1]_). The two descriptions are
 compared over a window of :data:`CONTINUITY_WINDOW_M` beyond ``s_t``
-(:attr:`HybridTunnelResult.continuity`): the cross-section power of both on three
-sections (the transition, the window's middle and end) and the mean power at the
-receivers in the window. (Modes cannot be compared before ``s_t``: propagated
-backwards, the lossy high-order ones grow without bound.)
+(:attr:`HybridTunnelResult.continuity`): on five sections 0, 12.5, ..., 50 m past it,
+the power in the modes projected from the rays there against that of the modes
+propagated from ``s_t`` (``section_difference_db_*``, their mean
+``window_difference_db_*``), and the mean power at the receivers in the window.
+(Modes cannot be compared before ``s_t``: propagated backwards, the lossy high-order
+ones grow without bound.)
 
 Group delays: mode ``j`` arrives after ``(s - s_t) k / (c Re beta_j)`` beyond the
 transition (its group velocity ``c Re(beta) / k`` in a straight guide), plus the
@@ -48,6 +51,7 @@ import numpy as np
 import numpy.typing as npt
 
 from raypath.physics.materials import SPEED_OF_LIGHT
+from raypath.simulator.tunnel.aperture import trace_apertures
 from raypath.simulator.tunnel.modes import (Bend, TunnelModes, _assemble, cross_section_mesh,
                                             solve_modes)
 from raypath.simulator.tunnel.rays import TunnelInputError
@@ -56,6 +60,15 @@ from raypath.visibility.tunnel_geometry import (CircularProfile, CurvedSection,
                                                 RectangularProfile, Tunnel)
 
 FloatArray = npt.NDArray[np.float64]
+
+APERTURE_CONE_FACTOR = 1.5
+"""The aperture launch cone: this times the steepest angle of the retained modes."""
+
+APERTURE_ERROR_WARN = 0.1
+"""Warn when the two half-launches of the aperture integral differ by more (relative)."""
+
+DEFAULT_APERTURE_RAYS = 200_000
+"""Default rays of the aperture integral (the projection of the ray field on the modes)."""
 
 CONTINUITY_WINDOW_M = 50.0
 """Length of the window beyond the transition where rays and modes are compared [m]."""
@@ -185,9 +198,20 @@ class HybridTunnelSolver:
     mode_spacing_m : float, optional
         Mesh spacing of the mode solver (default :func:`.modes.solve_modes`'s).
     continuity : bool
-        Trace rays to the window beyond the transition too, to compare the two
-        descriptions there (default True; off when the ray solver cannot reach it, e.g.
-        the image method of the straight part before a bend).
+        Project the ray field on two sections of the window beyond the transition too,
+        and compare it with the propagated modes (default True; off when the ray solver
+        cannot reach the window, e.g. the image method of the straight part before a
+        bend).
+    projection : ``"aperture"`` or ``"nodes"``
+        How the ray field is projected on the modes. ``"aperture"`` (default): the
+        ray-tube integral over the launched rays (:mod:`.aperture`; cost of tracing
+        ``aperture_rays``, finite at caustics). ``"nodes"``: the exact paths to the nodes
+        of a cross-section mesh of spacing ``projection_spacing_m`` (thousands of
+        receivers; used with the image method, where those are cheap).
+    aperture_rays : int, optional
+        Rays of the aperture integral (default the larger of the ray solver's rays and
+        :data:`DEFAULT_APERTURE_RAYS`); the two half-launches' difference is reported
+        as ``stats["aperture_error"]``.
 
     A transition at the junction of two sections projects the ray field on the modes of
     the section that begins there: a straight rectangular stretch before a bend is
@@ -201,6 +225,8 @@ class HybridTunnelSolver:
     projection_spacing_m: float | None = None
     mode_spacing_m: float | None = None
     continuity: bool = True
+    projection: str = "aperture"
+    aperture_rays: int | None = None
 
     def __call__(self, tunnel: Tunnel, transmitters: npt.ArrayLike, receivers: npt.ArrayLike,
                  frequency_hz: float, *, progress=None) -> HybridTunnelResult:
@@ -247,34 +273,50 @@ class HybridTunnelSolver:
         modes = modes_of(k_sec)
         stats["t_modes_s"] = time.perf_counter() - t1
 
-        # 2. the ray field on cross-sections: the transition, and for the continuity
-        # check the ends of a window centred on it (within the transition's section)
-        h_p = self.projection_spacing_m or min(lam, profile_span(tunnel.profile) / 20.0)
-        pmesh = cross_section_mesh(tunnel.profile, h_p)
-        n_p = pmesh.nodes.shape[0]
-        s_lo = s_abs
+        # 2. modal amplitudes at the transition (and at two sections of the window
+        # beyond it, for the continuity check) from the ray field
         s_hi = min(s_abs + CONTINUITY_WINDOW_M, tunnel.length - 1e-6 * tunnel.size) \
             if self.continuity else s_abs
-        s_secs = [s_abs] + ([0.5 * (s_abs + s_hi), s_hi] if s_hi > s_abs + 1e-9 else [])
-        ray_rx = [rxs[near]]
-        for s_sec in s_secs:
-            ray_rx.append(_section_points(tunnel, pmesh, s_sec))
+        s_secs = [s_abs + q * (s_hi - s_abs) for q in (0.0, 0.25, 0.5, 0.75, 1.0)] \
+            if s_hi > s_abs + 1e-9 else [s_abs]
         win = (dist > s_t) & (dist <= s_hi - s_tx)
-        ray_rx.append(rxs[win])
-        t2 = time.perf_counter()
-        rays = self.ray_solver(tunnel, tx, np.concatenate(ray_rx), frequency_hz=f)
-        stats["t_rays_s"] = time.perf_counter() - t2
-        fields = _ray_fields(rays, f, sum(r.shape[0] for r in ray_rx))   # (n, 2 tx, 3)
-        n_near = int(near.sum())
-        sec_fields = [fields[n_near + i * n_p:n_near + (i + 1) * n_p] for i in range(len(s_secs))]
-        win_fields = fields[n_near + len(s_secs) * n_p:]
-        _, tangent, left = _local_frame(tunnel, s_abs)
         bend = sections[k_sec][2]
-        m_proj = _assemble(pmesh, (lambda u: np.ones_like(u)) if bend is None else bend.rho)[2]
-        # modal amplitudes of the field of a V (column 0) and an H (1) transmitter
-        amps = {pol: modes.amplitudes(sec_fields[0][:, col] @ left, sec_fields[0][:, col, 2],
-                                      mesh=pmesh, weights=m_proj)
-                for pol, col in (("V", 0), ("H", 1))}
+        rho = (lambda u: np.ones_like(u)) if bend is None else bend.rho
+        t2 = time.perf_counter()
+        if self.projection == "aperture":
+            sec_amps, quad_err = self._aperture_amplitudes(tunnel, tx, s_secs, f, modes, stats)
+            ray_rx = [rxs[near], rxs[win]]
+            rays = self.ray_solver(tunnel, tx, np.concatenate(ray_rx), frequency_hz=f)
+            fields = _ray_fields(rays, f, sum(r.shape[0] for r in ray_rx))
+            stats["aperture_error"] = quad_err
+            if quad_err is not None and quad_err > APERTURE_ERROR_WARN:
+                stats.setdefault("warnings", []).append(
+                    f"the aperture integral's two half-launches differ by {quad_err:.0%} "
+                    f"in the strongest modes: raise aperture_rays (now "
+                    f"{stats['aperture_rays']:,}) or narrow the cone")
+        else:
+            h_p = self.projection_spacing_m or min(lam, profile_span(tunnel.profile) / 20.0)
+            pmesh = cross_section_mesh(tunnel.profile, h_p)
+            n_p = pmesh.nodes.shape[0]
+            ray_rx = [rxs[near]] + [_section_points(tunnel, pmesh, x) for x in s_secs] + \
+                [rxs[win]]
+            rays = self.ray_solver(tunnel, tx, np.concatenate(ray_rx), frequency_hz=f)
+            fields = _ray_fields(rays, f, sum(r.shape[0] for r in ray_rx))   # (n, 2 tx, 3)
+            m_proj = _assemble(pmesh, rho)[2]
+            n0 = int(near.sum())
+            sec_amps = []
+            for i, s_sec in enumerate(s_secs):
+                fs = fields[n0 + i * n_p:n0 + (i + 1) * n_p]
+                _, _, l_i = _local_frame(tunnel, s_sec)
+                sec_amps.append({pol: modes.amplitudes(fs[:, col] @ l_i, fs[:, col, 2],
+                                                       mesh=pmesh, weights=m_proj)
+                                 for pol, col in (("V", 0), ("H", 1))})
+            stats["projection_nodes"] = n_p
+        stats["t_rays_s"] = time.perf_counter() - t2
+        n_near = int(near.sum())
+        win_fields = fields[fields.shape[0] - int(win.sum()):]
+        # modal amplitudes of the field of a V and an H transmitter at the transition
+        amps = sec_amps[0]
 
         # 3. receivers: rays up to the transition, modes beyond (co-polar reception:
         # V along theta-hat of the axis, -z; H along phi-hat, the left)
@@ -295,22 +337,20 @@ class HybridTunnelSolver:
         k0 = 2 * np.pi * f / SPEED_OF_LIGHT
         mode_delay = (s_t + (dist[far, None] - s_t) * k0 / betas.real) / SPEED_OF_LIGHT
 
-        # 4. continuity: cross-section power (area-weighted) of rays and modes on the
-        # sections of the window, and the receivers in it
-        w_area = np.asarray(m_proj.sum(axis=1)).ravel()
-        cont: dict = {"window_m": [float(s_lo - s_tx), float(s_hi - s_tx)],
+        # 4. continuity: the power in the modes projected from the rays on five sections
+        # of the window (its mean over them) against the modes propagated from the
+        # transition, and the receivers in the window
+        cont: dict = {"window_m": [float(s_t), float(s_hi - s_tx)],
                       "sections_m": [float(x - s_tx) for x in s_secs]}
-        for pol, col in (("V", 0), ("H", 1)):
-            p_ray, p_mode = [], []
-            for s_sec, fs in zip(s_secs, sec_fields):
-                _, t_i, _ = _local_frame(tunnel, s_sec)
-                p_ray.append(float(w_area @ np.abs(fs[:, col] @ _pol_vector(t_i[None, :],
-                                                                            pol)[0]) ** 2))
-                e = self._propagate(sections, k_sec, s_abs, amps[pol], modes_of,
-                                    np.full(n_p, s_sec), pmesh.nodes[:, 0], pmesh.nodes[:, 1])
-                p_mode.append(float(w_area @ np.abs(e[:, 1] if pol == "V" else e[:, 0]) ** 2))
-            cont[f"section_difference_db_{pol}"] = [_db_ratio(m, r) for m, r in zip(p_mode, p_ray)]
-            cont[f"window_difference_db_{pol}"] = _db_ratio(sum(p_mode), sum(p_ray))
+        for pol in ("V", "H"):
+            diffs = []
+            for s_sec, a_sec in zip(s_secs, sec_amps):
+                prop = amps[pol] * np.exp(-1j * modes.beta * (s_sec - s_abs))
+                diffs.append(_db_ratio(float(np.sum(np.abs(prop) ** 2)),
+                                       float(np.sum(np.abs(a_sec[pol]) ** 2))))
+            cont[f"section_difference_db_{pol}"] = diffs
+            done = [d for d in diffs if d is not None]
+            cont[f"window_difference_db_{pol}"] = float(np.mean(done)) if done else None
             w_rx = np.flatnonzero(win)
             if w_rx.size:
                 tot = np.zeros(fields.shape[0], np.complex128)
@@ -321,7 +361,6 @@ class HybridTunnelSolver:
                     float(np.mean(np.abs(ray_w) ** 2)))
             cont["receivers"] = int(w_rx.size)
         stats["t_total_s"] = time.perf_counter() - t0
-        stats["projection_nodes"] = n_p
         stats["ray_stats"] = {k: v for k, v in getattr(rays, "stats", {}).items()
                               if k != "warnings"}
         return HybridTunnelResult(
@@ -330,6 +369,45 @@ class HybridTunnelSolver:
             amplitudes=amps, ray_paths=rays, frequency_hz=f,
             mode_terms={pol: terms[pol] for pol in ("V", "H")}, mode_delay_s=mode_delay,
             continuity=cont, stats=stats)
+
+    def _aperture_amplitudes(self, tunnel, tx, s_secs, f, modes, stats):
+        """Modal amplitudes on each section from the ray-tube integral (:mod:`.aperture`)
+        and the quadrature error at the transition: the largest relative difference,
+        over the modes holding 99 % of the power, between the two half-launches."""
+        solver = self.ray_solver
+        cone = getattr(solver, "cone_half_angle_deg", None)
+        half = np.pi if cone is None else np.radians(cone)
+        # rays steeper than the retained modes' angles only feed modes left out (kt = k
+        # sin(theta) in a straight guide): launch within 1.5 times that angle
+        k0 = 2 * np.pi * f / SPEED_OF_LIGHT
+        kt_max = float(np.max(modes.transverse_wavenumber.real))
+        half = min(half, float(np.arcsin(min(1.0, APERTURE_CONE_FACTOR * kt_max / k0))))
+        stats["aperture_cone_deg"] = float(np.degrees(half))
+        n = int(self.aperture_rays or max(getattr(solver, "rays", 0), DEFAULT_APERTURE_RAYS))
+        samples = trace_apertures(tunnel, tx, s_secs, f, n,
+                                  int(getattr(solver, "max_reflections", 30)), half,
+                                  getattr(solver, "budget_s", None))
+        stats["aperture_rays"] = n
+        out, err = [], None
+        for i, ap in enumerate(samples):
+            stats.setdefault("aperture_crossings", []).append(int(ap.uv.shape[0]))
+            amps = {}
+            for pol, col in (("V", 0), ("H", 1)):
+                fa = ap.field_area[:, col]
+                amps[pol] = modes.amplitudes_from_integrals(ap.uv, fa[:, 0], fa[:, 1])
+                if i == 0:
+                    h = [modes.amplitudes_from_integrals(ap.uv[ap.half == k],
+                                                         2 * fa[ap.half == k, 0],
+                                                         2 * fa[ap.half == k, 1])
+                         for k in (0, 1)]
+                    p = np.abs(amps[pol]) ** 2
+                    keep = np.argsort(-p)[:max(int(np.searchsorted(
+                        np.cumsum(np.sort(p)[::-1]) / max(p.sum(), 1e-300), 0.99)) + 1, 1)]
+                    e = float(np.max(np.abs(h[0][keep] - h[1][keep]) /
+                                     np.maximum(np.abs(amps[pol][keep]), 1e-300)))
+                    err = e if err is None else max(err, e)
+            out.append(amps)
+        return out, err
 
     @staticmethod
     def _propagate(sections, k_sec, s_abs, c, modes_of, s_pts, u_pts, v_pts,

@@ -65,7 +65,7 @@ class TunnelPlan:
         if self.near_zone == "image":
             return HybridTunnelSolver(PrefixImageSolver(self.prefix, self.max_reflections),
                                       transition_m=self.transition_m, n_modes=n_modes,
-                                      continuity=False)
+                                      continuity=False, projection="nodes")
         rays = TunnelSolver(max_reflections=self.max_reflections, rays=int(self.rays),
                             cone_half_angle_deg=self.cone_half_angle_deg,
                             min_power_db=min_power_db, budget_s=budget_s)

@@ -84,7 +84,7 @@ class CrossSectionMesh:
     @property
     def area(self) -> float:
         p = self.nodes[self.triangles]
-        return float(0.5 * np.sum(np.abs(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]))))
+        return float(0.5 * np.sum(np.abs(_cross2(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]))))
 
     def interpolation(self, points: npt.ArrayLike) -> sp.csr_matrix:
         """Sparse (n, N) matrix of P1 interpolation weights at ``points`` (n, 2) [m];
@@ -108,6 +108,11 @@ class CrossSectionMesh:
             vals.append(np.ones(outside.size))
         return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                              shape=(pts.shape[0], self.nodes.shape[0]))
+
+
+def _cross2(a: FloatArray, b: FloatArray) -> FloatArray:
+    """z-component of the cross product of 2-D vectors (n, 2)."""
+    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
 
 
 def _hex_lattice(u0, u1, v0, v1, h):
@@ -162,7 +167,7 @@ def cross_section_mesh(profile: RectangularProfile | CircularProfile,
     tri = Delaunay(nodes)
     t = tri.simplices
     p = nodes[t]
-    cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    cross = _cross2(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     good = np.abs(cross) > 1e-12 * h * h
     t = t[good]
     t = np.where((cross[good] < 0)[:, None], t[:, [0, 2, 1]], t)
@@ -299,8 +304,23 @@ class TunnelModes:
             psi_u, psi_v = interp @ self.psi[:n], interp @ self.psi[n:]
             w = weights
         rhs = psi_u.T @ (w @ np.asarray(field_u)) + psi_v.T @ (w @ np.asarray(field_v))
-        gram = psi_u.T @ (w @ psi_u) + psi_v.T @ (w @ psi_v)
-        return np.linalg.solve(gram, rhs)
+        return np.linalg.solve(self.gram(), rhs)
+
+    def gram(self) -> npt.NDArray[np.complex128]:
+        """``psi^T M psi`` (J, J): the identity up to degenerate clusters."""
+        n = self.mesh.nodes.shape[0]
+        w = self.mass[:n, :n]
+        pu, pv = self.psi[:n], self.psi[n:]
+        return pu.T @ (w @ pu) + pv.T @ (w @ pv)
+
+    def amplitudes_from_integrals(self, points_uv: npt.ArrayLike, field_area_u: npt.ArrayLike,
+                                  field_area_v: npt.ArrayLike) -> npt.NDArray[np.complex128]:
+        """Modal amplitudes (J,) from a quadrature of the field: sample points (n, 2) [m]
+        with the field times its area element (lateral and vertical, (n,) each), e.g. the
+        ray-tube integral of :mod:`.aperture`: ``G c = sum_i F_i dA_i . psi(x_i)``."""
+        ev = self.evaluate(points_uv)                           # (n, 2, J)
+        rhs = ev[:, 0].T @ np.asarray(field_area_u) + ev[:, 1].T @ np.asarray(field_area_v)
+        return np.linalg.solve(self.gram(), rhs)
 
 
 def _assemble(mesh: CrossSectionMesh, rho_fn):

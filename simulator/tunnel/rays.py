@@ -202,13 +202,14 @@ class Segments:
 
 def trace_free(tunnel: Tunnel, origin: FloatArray, dirs: FloatArray, max_order: np.ndarray,
                 on_segment: Callable[[Segments], None], *, power_floor: float | None = None,
-                power_fn: Callable | None = None, history: np.ndarray | None = None
-                ) -> dict[str, int]:
+                power_fn: Callable | None = None, history: np.ndarray | None = None,
+                finished: np.ndarray | None = None) -> dict[str, int]:
     """Trace rays through the cells with specular reflections (no forced sequence).
 
     ``max_order`` (n,) is the number of reflections after which a ray stops (its last
     segment, of that order, is still reported). ``on_segment`` receives each step's
     segments. ``history`` (n, K) int, when given, receives the canonical surface ids.
+    ``finished`` (n,) bool, when given, may be set by ``on_segment``: those rays end there.
     Returns counters (escaped through the open ends, lost by rounding, cut by power).
     """
     n = dirs.shape[0]
@@ -243,6 +244,12 @@ def trace_free(tunnel: Tunnel, origin: FloatArray, dirs: FloatArray, max_order: 
             idx, t_best, what = idx[~lost], t_best[~lost], what[~lost]
         on_segment(Segments(idx, o[idx], d[idx], t_best, length[idx], dX[idx], dD[idx],
                              order[idx], h1[idx], h2[idx]))
+        if finished is not None:
+            ended = finished[idx]
+            if np.any(ended):
+                alive[idx[ended]] = False
+                keep = ~ended
+                idx, t_best, what = idx[keep], t_best[keep], what[keep]
         # caps: move into the neighbour cell or leave the tunnel
         capm = what <= -2
         if np.any(capm):

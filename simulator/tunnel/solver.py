@@ -282,28 +282,32 @@ class TunnelSolver:
         history = np.full((n, max(kmax, 1)), -1, dtype=np.int32)
         spheres = _ReceptionSpheres(rxs, self.sphere_factor * alpha, self.continuation)
         floor, power_fn = _power_threshold(tunnel, self.min_power_db, f_thr)
-        tr = trace_free(tunnel, tx, dirs, np.full(n, kmax), spheres.collect, power_floor=floor,
+        width = self.direction_bin * (bin_alpha or alpha)
+        raw = [0]
+
+        def collect(sg: Segments) -> None:
+            # keep the candidate list small: one per receiver, sequence and direction bin
+            # (many receivers in each sphere, a cross-section grid, would fill memory)
+            before = len(spheres.found)
+            spheres.collect(sg)
+            if len(spheres.found) > before:
+                raw[0] += spheres.found[-1][0].size
+            if sum(f[0].size for f in spheres.found) > COMPACT_CANDIDATES:
+                spheres.found = [_best_candidates(spheres.found, dirs, width)]
+
+        tr = trace_free(tunnel, tx, dirs, np.full(n, kmax), collect, power_floor=floor,
                         power_fn=power_fn, history=history)
         for k, v in tr.items():
             stats[f"launch_{k}"] = stats.get(f"launch_{k}", 0) + v
+        stats["candidates_raw"] = stats.get("candidates_raw", 0) + raw[0]
         if not spheres.found:
-            stats["candidates_raw"] = 0
             return {"ray": np.zeros(0, int), "rx": np.zeros(0, int), "order": np.zeros(0, int),
                     "seq": np.zeros((0, max(kmax, 1)), int), "dir": np.zeros((0, 3)),
                     "h1": np.zeros(0, np.uint64), "h2": np.zeros(0, np.uint64)}
-        ray, rx_i, order, h1, h2, miss = (np.concatenate(x) for x in zip(*spheres.found))
-        stats["candidates_raw"] = stats.get("candidates_raw", 0) + int(ray.size)
-        dbin = np.floor(dirs[ray] / (self.direction_bin * (bin_alpha or alpha))).astype(np.int64)
-        keys = np.stack([rx_i, order, h1.view(np.int64), h2.view(np.int64),
-                         dbin[:, 0], dbin[:, 1], dbin[:, 2]], axis=1)
-        srt = np.lexsort((miss,) + tuple(keys[:, c] for c in range(keys.shape[1] - 1, -1, -1)))
-        ks = keys[srt]
-        first = np.ones(srt.size, dtype=bool)
-        first[1:] = np.any(ks[1:] != ks[:-1], axis=1)
-        pick = srt[first]
-        stats["candidates"] = stats.get("candidates", 0) + int(pick.size)
-        return {"ray": ray[pick], "rx": rx_i[pick], "order": order[pick],
-                "seq": history[ray[pick]], "dir": dirs[ray[pick]], "h1": h1[pick], "h2": h2[pick]}
+        ray, rx_i, order, h1, h2, _ = _best_candidates(spheres.found, dirs, width)
+        stats["candidates"] = stats.get("candidates", 0) + int(ray.size)
+        return {"ray": ray, "rx": rx_i, "order": order, "seq": history[ray], "dir": dirs[ray],
+                "h1": h1, "h2": h2}
 
     # -- stage 2 --------------------------------------------------------------------
     def _refine(self, tunnel, tx, rxs, c, stats, axis) -> dict:
@@ -534,6 +538,26 @@ class _ReceptionSpheres:
             return
         seg, rx_i, miss = seg[hit], rx_i[hit], dist[hit] / r_pair[hit]
         self.found.append((sg.ray[seg], rx_i, sg.order[seg], sg.h1[seg], sg.h2[seg], miss))
+
+
+COMPACT_CANDIDATES = 2_000_000
+"""Raw sphere hits held before they are reduced to the best per key (memory bound)."""
+
+
+def _best_candidates(found: list, dirs: FloatArray, width: float) -> tuple[np.ndarray, ...]:
+    """The hits ``found`` (lists of ray, receiver, order, hashes, relative miss) reduced to
+    the nearest miss per receiver, reflection sequence and launch-direction bin of
+    ``width`` [rad]."""
+    ray, rx_i, order, h1, h2, miss = (np.concatenate(x) for x in zip(*found))
+    dbin = np.floor(dirs[ray] / width).astype(np.int64)
+    keys = np.stack([rx_i, order, h1.view(np.int64), h2.view(np.int64),
+                     dbin[:, 0], dbin[:, 1], dbin[:, 2]], axis=1)
+    srt = np.lexsort((miss,) + tuple(keys[:, c] for c in range(keys.shape[1] - 1, -1, -1)))
+    ks = keys[srt]
+    first = np.ones(srt.size, dtype=bool)
+    first[1:] = np.any(ks[1:] != ks[:-1], axis=1)
+    pick = srt[first]
+    return ray[pick], rx_i[pick], order[pick], h1[pick], h2[pick], miss[pick]
 
 
 RAYS_RULE_FACTOR = 4.0
