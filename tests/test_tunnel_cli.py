@@ -213,3 +213,34 @@ receivers: [{name: train, position: [100, 0, 1.5]}, {name: far, position: [150, 
     assert one["paths_per_receiver"] == both["paths_per_receiver"][:1]
     bad = _run(base + ["--rx", "platform", "--out", str(tmp_path / "c")])
     assert bad.exit_code == 2 and "--rx 'platform'" in bad.output
+
+
+def test_cli_hybrid_writes_modes_and_says_what_it_did(tmp_path):
+    """``--method auto`` on a circular tunnel with far receivers runs the hybrid: rays to
+    the transition, modes beyond; the files say which receiver got which."""
+    out = tmp_path / "hyb"
+    r = _run(["tunnel", "tunnel_straight_circ", "--frequency", "9e8", "--tx", "5,0.3,1.6",
+              "--rx-line", "20,0.1,1.5:400,0.1,1.5:20", "--cone", "14", "--rays", "20000",
+              "--modes", "30", "--transition", "40", "--aperture-rays", "30000", "--out", str(out),
+              "--json"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads(r.stdout)
+    assert summary["method"]["method"] == "hybrid" and summary["transition_m"] == 40.0
+    assert summary["receivers_by_method"] == {"rays": 2, "modes": 18}
+    assert abs(summary["continuity"]["window_difference_db_V"]) < 3.0
+    assert summary["modes"]["count"] == 30
+    rows = list(csv.DictReader((out / "axis_power.csv").open()))
+    assert [x["method"] for x in rows].count("rays") == 2
+    assert all(x["path_gain_db"] for x in rows)
+    modes = list(csv.DictReader((out / "modes.csv").open()))
+    assert len(modes) == 30 and {m["polarization"] for m in modes} <= {"V", "H"}
+    cir = list(csv.DictReader((out / "cir.csv").open()))
+    assert len(cir) == 30 and all(c["reflections"] == "" for c in cir)
+    assert (out / "tunnel.png").stat().st_size > 1000 and not (out / "paths.json").exists()
+    bad = _run(["tunnel", "tunnel_straight_circ", "--method", "image", "--tx", "5,0.3,1.6",
+                "--rx", "50,0,1.5", "--out", str(tmp_path / "bad")])
+    assert bad.exit_code == 2 and "image method does not apply" in bad.output
+    assert not (tmp_path / "bad").exists()
+    behind = _run(["tunnel", "tunnel_straight_circ", "--method", "hybrid", "--tx", "50,0.3,1.6",
+                   "--rx", "20,0,1.5", "--out", str(tmp_path / "behind")])
+    assert behind.exit_code == 2 and "ahead of the transmitter" in behind.output

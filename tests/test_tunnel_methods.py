@@ -131,6 +131,8 @@ def test_method_choice_follows_the_geometry():
     p_near = plan_tunnel(circ, tx, near, 9e8)
     assert p_near.method == "rays" and "within the transition" in p_near.reason
     assert p_near.max_reflections == 30 and p_near.rays >= 20_000
+    assert p_near.cone_half_angle_deg == 20.0 and "launch cone 20 deg" in p_near.reason
+    assert plan_tunnel(circ, tx, near, 9e8, cone_half_angle_deg=180).cone_half_angle_deg == 180
     assert "Omega L^2 / A" in p_near.rays_reason
     p_far = plan_tunnel(circ, tx, far, 9e8)
     assert p_far.method == "hybrid" and p_far.near_zone == "rays"

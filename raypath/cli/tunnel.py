@@ -98,12 +98,16 @@ def tunnel(
              "[m] (default D^2 / lambda, D the width or diameter).")] = None,
     modes: Annotated[int, typer.Option(
         "--modes", min=2, max=400, help="Hybrid: number of modes [2-400].")] = 60,
+    aperture_rays: Annotated[int | None, typer.Option(
+        "--aperture-rays", min=1000, max=50_000_000,
+        help="Hybrid: rays of the projection on the modes (default 1e5 or --rays); the "
+             "summary's aperture_error says whether they suffice.")] = None,
     antenna: Annotated[str, typer.Option(
         "--antenna", metavar="iso:V|iso:H",
         help="Isotropic antennas at both ends, V or H polarised.")] = "iso:V",
     cone: Annotated[float | None, typer.Option(
         "--cone", help="Launch cone half-angle about the axis, both ways [deg] (0-180]; "
-                       "default: the whole sphere.")] = None,
+                       "default 20 (180: the whole sphere).")] = None,
     min_power_db: Annotated[float | None, typer.Option(
         "--min-power-db", help="Stop rays whose reflection loss exceeds this [dB] (e.g. -60); "
                                "default: no threshold.")] = None,
@@ -146,7 +150,8 @@ def tunnel(
         check_number(transition, "--transition", "m", 0.0, low_open=True)
         plan = plan_tunnel(tun, tx_p, rxs, f, method, max_reflections=max_reflections,
                            rays=rays, cone_half_angle_deg=cone, transition_m=transition)
-        solver = plan.solver(budget_s=budget, min_power_db=min_power_db, n_modes=modes)
+        solver = plan.solver(budget_s=budget, min_power_db=min_power_db, n_modes=modes,
+                             aperture_rays=aperture_rays)
         report.say(f"method {plan.method}: {plan.reason}")
         with progress_bar(f"tunnel {info['name']}") as progress:
             result = solver(tun, tx_p, rxs, frequency_hz=f, progress=progress)

@@ -67,7 +67,7 @@ APERTURE_CONE_FACTOR = 1.5
 APERTURE_ERROR_WARN = 0.1
 """Warn when the two half-launches of the aperture integral differ by more (relative)."""
 
-DEFAULT_APERTURE_RAYS = 200_000
+DEFAULT_APERTURE_RAYS = 100_000
 """Default rays of the aperture integral (the projection of the ray field on the modes)."""
 
 CONTINUITY_WINDOW_M = 50.0
@@ -286,7 +286,8 @@ class HybridTunnelSolver:
         if self.projection == "aperture":
             sec_amps, quad_err = self._aperture_amplitudes(tunnel, tx, s_secs, f, modes, stats)
             ray_rx = [rxs[near], rxs[win]]
-            rays = self.ray_solver(tunnel, tx, np.concatenate(ray_rx), frequency_hz=f)
+            rays = self.ray_solver(tunnel, tx, np.concatenate(ray_rx), frequency_hz=f) \
+                if sum(r.shape[0] for r in ray_rx) else _NoRays()
             fields = _ray_fields(rays, f, sum(r.shape[0] for r in ray_rx))
             stats["aperture_error"] = quad_err
             if quad_err is not None and quad_err > APERTURE_ERROR_WARN:
@@ -446,6 +447,22 @@ class HybridTunnelSolver:
                 fu, fv = interp @ fu, interp @ fv
             amp = nxt.amplitudes(fu, fv)
             sec, s0 = sec + 1, end
+
+
+class _NoRays:
+    """The ray result of a hybrid run without near-zone or window receivers."""
+
+    num_paths = 0
+    rx = np.zeros(0, dtype=np.int64)
+    delay_s = np.zeros(0)
+    num_interactions = np.zeros(0, dtype=np.int64)
+    stats: dict = {}
+
+    def coefficients(self, frequency_hz: float, polarization: str = "V") -> np.ndarray:
+        return np.zeros(0, np.complex128)
+
+    def for_receiver(self, i: int) -> np.ndarray:
+        return np.zeros(0, dtype=np.int64)
 
 
 def _db_ratio(a: float, b: float) -> float | None:

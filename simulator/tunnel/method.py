@@ -12,8 +12,9 @@
 
 :func:`plan_tunnel` makes the choice (``auto``) or checks a requested method, and picks
 the defaults that depend on it: the order (60 for the image method, where it is cheap,
-30 for launching) and the launched rays (:func:`.solver.rays_needed` for the farthest
-receiver that rays must reach, within :data:`.solver.MAX_AUTO_RAYS`).
+30 for launching), the launched rays (:func:`.solver.rays_needed` for the farthest
+receiver that rays must reach, within :data:`.solver.MAX_AUTO_RAYS`) and the launch
+cone (:data:`DEFAULT_CURVED_CONE_DEG`).
 """
 
 from __future__ import annotations
@@ -32,6 +33,12 @@ from raypath.visibility.tunnel_geometry import (CurvedSection, RectangularProfil
                                                 build_tunnel)
 
 METHODS = ("auto", "image", "rays", "hybrid")
+DEFAULT_CURVED_CONE_DEG = 20.0
+"""Launch cone about the axis (both ways) of rays and hybrid runs when none is given:
+on curved walls the steep rays make most of the exact paths (skew rays; in the
+arched metro tunnel 86,000 paths per receiver within 30 reflections over the whole
+sphere, 12 minutes of refinement for 7 receivers) and carry little power. ``cone``
+180 launches the whole sphere."""
 DEFAULT_ORDER = {"image": 60, "rays": 30, "hybrid": 30}
 MIN_AUTO_RAYS = 20_000
 
@@ -57,7 +64,7 @@ class TunnelPlan:
         return out
 
     def solver(self, budget_s: float | None = None, min_power_db: float | None = None,
-               n_modes: int = 60):
+               n_modes: int = 60, aperture_rays: int | None = None):
         """The configured solver of this plan: call it as
         ``solver(tunnel, tx, receivers, frequency_hz=...)``."""
         if self.method == "image":
@@ -71,7 +78,8 @@ class TunnelPlan:
                             min_power_db=min_power_db, budget_s=budget_s)
         if self.method == "rays":
             return rays
-        return HybridTunnelSolver(rays, transition_m=self.transition_m, n_modes=n_modes)
+        return HybridTunnelSolver(rays, transition_m=self.transition_m, n_modes=n_modes,
+                                  aperture_rays=aperture_rays)
 
 
 @dataclass(frozen=True)
@@ -155,6 +163,9 @@ def plan_tunnel(tunnel: Tunnel, tx: npt.ArrayLike, receivers: npt.ArrayLike,
             return TunnelPlan(method, reason + "; the straight flat stretch before it by the "
                               "image method", order, None, None, s_t, None, "image", prefix)
     rays_reason = "requested"
+    if cone_half_angle_deg is None:
+        cone_half_angle_deg = DEFAULT_CURVED_CONE_DEG
+        reason += f"; launch cone {DEFAULT_CURVED_CONE_DEG:g} deg about the axis (default)"
     if rays is None:
         half = np.pi if cone_half_angle_deg is None else np.radians(cone_half_angle_deg)
         omega = _launch_directions(2, tunnel.axis_point([s_tx])[1][0], half, (0.0, 0.0))[1]

@@ -284,6 +284,12 @@ class TunnelSolver:
         floor, power_fn = _power_threshold(tunnel, self.min_power_db, f_thr)
         width = self.direction_bin * (bin_alpha or alpha)
         raw = [0]
+        # rays past the receivers' span along the axis (moving away) can reach none
+        s_rx = tunnel.locate(rxs)["s"]
+        margin = 2.0 * (tunnel.profile.half_width + tunnel.profile.axis_height) + \
+            0.02 * float(np.ptp(s_rx))
+        s_lo, s_hi = float(s_rx.min()) - margin, float(s_rx.max()) + margin
+        finished = np.zeros(n, dtype=bool)
 
         def collect(sg: Segments) -> None:
             # keep the candidate list small: one per receiver, sequence and direction bin
@@ -294,9 +300,14 @@ class TunnelSolver:
                 raw[0] += spheres.found[-1][0].size
             if sum(f[0].size for f in spheres.found) > COMPACT_CANDIDATES:
                 spheres.found = [_best_candidates(spheres.found, dirs, width)]
+            s_now = tunnel.locate(sg.o)["s"]
+            ahead = np.einsum("ij,ij->i", sg.d, tunnel.axis_point(s_now)[1]) > 0
+            finished[sg.ray[(ahead & (s_now > s_hi)) | (~ahead & (s_now < s_lo))]] = True
 
         tr = trace_free(tunnel, tx, dirs, np.full(n, kmax), collect, power_floor=floor,
-                        power_fn=power_fn, history=history)
+                        power_fn=power_fn, history=history, finished=finished)
+        stats["launch_past_receivers"] = stats.get("launch_past_receivers", 0) + \
+            int(finished.sum())
         for k, v in tr.items():
             stats[f"launch_{k}"] = stats.get(f"launch_{k}", 0) + v
         stats["candidates_raw"] = stats.get("candidates_raw", 0) + raw[0]
