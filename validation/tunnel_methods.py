@@ -112,7 +112,7 @@ def hybrid(quick: bool) -> list[str]:
                                                         vec, vec)))
           for pol, vec in (("V", [0.0, 1.0]), ("H", [1.0, 0.0]))}
     lines = ["## Hybrid ray-mode (circular r = 2 m, 900 MHz, 400-1000 m)", "",
-             "| rays | transition [m] | modes | time rays / modes [s] | max err vs mode sum "
+             "| rays | transition [m] | modes | time near-zone rays / aperture + modes [s] | max err vs mode sum "
              "V / H [dB] | slope vs M-S V / H [%] | continuity V / H [dB] |",
              "|---|---|---|---|---|---|---|"]
     cases = [(40_000, None, j) for j in ((10, 30, 60) if quick else (10, 20, 30, 60, 120))]
