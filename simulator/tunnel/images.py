@@ -37,7 +37,7 @@ import numpy.typing as npt
 from raypath.physics.materials import SPEED_OF_LIGHT, LayerStack
 from raypath.physics.multilayer import fresnel_coefficients, stack_coefficients
 from raypath.simulator.io.files import json_bytes, write_atomic
-from raypath.simulator.tunnel.rays import TunnelInputError
+from raypath.simulator.tunnel.rays import TunnelInputError, check_max_reflections
 from raypath.simulator.tunnel.results import Polarization, TunnelPaths, readonly
 from raypath.visibility.compiled import jit, use
 from raypath.visibility.tunnel_geometry import (RectangularProfile, StraightSection, Tunnel)
@@ -255,10 +255,7 @@ class ImageTunnelSolver:
     max_reflections: int = 60
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.max_reflections, (int, np.integer)) and
-                0 <= self.max_reflections <= 400):
-            raise TunnelInputError(f"max_reflections must be an integer in [0, 400], "
-                                   f"got {self.max_reflections!r}")
+        check_max_reflections(self.max_reflections, 400)
 
     def __call__(self, tunnel: Tunnel, transmitters: npt.ArrayLike,
                  receivers: npt.ArrayLike, frequency_hz: float | None = None, *,

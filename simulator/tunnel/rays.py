@@ -30,6 +30,13 @@ class TunnelInputError(RaypathError, ValueError):
 
 # -- launching -------------------------------------------------------------------------
 
+def check_max_reflections(value, limit: int) -> None:
+    """A TunnelInputError unless ``value`` is an integer in [0, limit]."""
+    if not (isinstance(value, (int, np.integer)) and 0 <= value <= limit):
+        raise TunnelInputError(f"max_reflections must be an integer in [0, {limit}], "
+                               f"got {value!r}")
+
+
 def _radical_inverse_base2(i: npt.NDArray[np.int64]) -> FloatArray:
     x = i.astype(np.uint64)
     x = ((x >> np.uint64(1)) & np.uint64(0x5555555555555555)) | \

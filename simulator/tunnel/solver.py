@@ -108,7 +108,8 @@ import numpy.typing as npt
 from raypath.physics.materials import LayerStack
 from raypath.physics.multilayer import fresnel_coefficients, stack_coefficients
 from raypath.simulator import budget
-from raypath.simulator.tunnel.rays import (TunnelInputError, transverse_basis, Segments, sigma_max,
+from raypath.simulator.tunnel.rays import (TunnelInputError, check_max_reflections,
+                                           transverse_basis, Segments, sigma_max,
                                            trace_free, trace_sequence, hammersley_directions)
 from raypath.simulator.tunnel.results import Polarization, TunnelPaths, readonly
 from raypath.visibility.tunnel_geometry import Tunnel
@@ -191,10 +192,7 @@ class TunnelSolver:
     completeness_threshold: float = 0.99
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.max_reflections, (int, np.integer)) and
-                0 <= self.max_reflections <= 200):
-            raise TunnelInputError(f"max_reflections must be an integer in [0, 200], "
-                                   f"got {self.max_reflections!r}")
+        check_max_reflections(self.max_reflections, 200)
         if not (isinstance(self.rays, (int, np.integer)) and 1 <= self.rays <= 50_000_000):
             raise TunnelInputError(f"rays must be an integer in [1, 5e7], got {self.rays!r}")
         if not (self.sphere_factor > 0 and np.isfinite(self.sphere_factor)):
