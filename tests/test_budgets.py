@@ -33,8 +33,11 @@ runner = CliRunner()
     # accepted before: 1e10 paths are 15 days
     (["ir", "barry1993_a", "--paths", "10000000000"],
      ["estimated 15.", "days", "10,000,000,000 paths", "--budget SECONDS", "RAYPATH_BUDGET_S"]),
-    (["tunnel", "tunnel_straight_rect", "--rays", "50000000", "--max-reflections", "200",
-      "--rx-line", "20,0,1.5:400,0,1.5:5"], ["estimated", "50,000,000 rays", "--budget"]),
+    (["tunnel", "tunnel_straight_rect", "--method", "rays", "--rays", "50000000",
+      "--max-reflections", "200", "--rx-line", "20,0,1.5:400,0,1.5:5"],
+     ["estimated", "50,000,000 rays", "--budget"]),
+    (["tunnel", "tunnel_straight_rect", "--max-reflections", "200",
+      "--rx-line", "20,0,1.5:400,0,1.5:500"], ["image paths", "split the receivers"]),
     (["paths", "office", "--max-reflections", "6", "--budget", "5"],
      ["estimated", "candidate sequences x 3 receiver points", "over the budget of 5 s"]),
     (["coverage", "street_canyon", "--cell", "0.5", "--max-reflections", "6", "--cell-average",

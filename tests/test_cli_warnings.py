@@ -73,7 +73,8 @@ def test_a_good_run_has_no_warnings(tmp_path):
 
 
 def test_tunnel_receivers_without_paths_warn(tmp_path):
-    result = runner.invoke(app, ["tunnel", "tunnel_straight_rect", "--tx", "5,0,1.5",
+    result = runner.invoke(app, ["tunnel", "tunnel_straight_rect", "--method", "rays",
+                                 "--tx", "5,0,1.5",
                                  "--rx-line", "20,0,1.5:400,0,1.5:3", "--rays", "200",
                                  "--max-reflections", "2", "--out", str(tmp_path / "t"),
                                  "--json"])

@@ -43,7 +43,8 @@ CASES = {
     "cfr_two_rooms.npz": ["cir", "two_rooms", "--tx", "2,2,1.5", "--rx", "4,1,1.5", "--rx",
                           "8,2.5,1.5", "--band", "1e9:6e9", "--points", "1024", "--pulse",
                           "gaussian", "--max-reflections", "2", "--max-transmissions", "1"],
-    "tunnel_rect_axis_power.csv": ["tunnel", "tunnel_straight_rect", "--frequency", "9e8",
+    "tunnel_rect_axis_power.csv": ["tunnel", "tunnel_straight_rect", "--method", "rays",
+                                   "--frequency", "9e8",
                                    "--tx", "5,0,1.5", "--rx-line", "20,0,1.5:200,0,1.5:10",
                                    "--max-reflections", "8", "--rays", "20000", "--cone", "30",
                                    "--antenna", "iso:V"],
@@ -56,6 +57,12 @@ OUTPUT = {"paths_office.npz": "paths.npz", "paths_street_diffraction.npz": "path
           "ir_barry_a.npz": "h.npz", "cfr_two_rooms.npz": "cfr.npz",
           "tunnel_rect_axis_power.csv": "axis_power.csv"}
 """The file of the output folder that is compared with the golden file."""
+
+LAUNCH_RTOL = 1e-7
+"""The tunnel run (its launcher, ``--method rays``; the default became the exact image
+method on this tunnel) launches two independent half-sets since issue 21: each exact
+path is refined from another starting direction and stops within 1e-9 of its length,
+which moves a receiver's gain by up to 3e-8 relative (2e-6 dB of 63 dB)."""
 
 INTENDED = ("the CLI's pruning default, beam, became auto (it resolves to beam on these "
             "scenes, and the trace records the generator it used)")
@@ -125,7 +132,7 @@ def test_shipped_scene_results_are_unchanged(name, tmp_path):
         assert old[0] == new[0] and len(old) == len(new)
         for a, b in zip(old[1:], new[1:]):
             np.testing.assert_allclose([float(x) for x in b if x], [float(x) for x in a if x],
-                                       rtol=1e-9)
+                                       rtol=LAUNCH_RTOL)
         return
     with np.load(GOLDEN / name) as old, np.load(got) as new:
         keys = {RENAMED.get(k, k) for k in old.files}

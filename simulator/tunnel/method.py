@@ -163,7 +163,7 @@ def plan_tunnel(tunnel: Tunnel, tx: npt.ArrayLike, receivers: npt.ArrayLike,
             return TunnelPlan(method, reason + "; the straight flat stretch before it by the "
                               "image method", order, None, None, s_t, None, "image", prefix)
     rays_reason = "requested"
-    if cone_half_angle_deg is None:
+    if cone_half_angle_deg is None and not flat:
         cone_half_angle_deg = DEFAULT_CURVED_CONE_DEG
         reason += f"; launch cone {DEFAULT_CURVED_CONE_DEG:g} deg about the axis (default)"
     if rays is None:
