@@ -152,7 +152,6 @@ def tunnel(
                            rays=rays, cone_half_angle_deg=cone, transition_m=transition)
         solver = plan.solver(budget_s=budget, min_power_db=min_power_db, n_modes=modes,
                              aperture_rays=aperture_rays)
-        report.say(f"method {plan.method}: {plan.reason}")
         with progress_bar(f"tunnel {info['name']}") as progress:
             result = solver(tun, tx_p, rxs, frequency_hz=f, progress=progress)
         meta = {"tunnel_file": info["file"], "name": info["name"]}
@@ -178,6 +177,7 @@ def _summary(plan, result, n_rx: int, report: Report, report_cir: int) -> dict:
     from raypath.simulator.io.tunnel_io import MAX_SAVED_REFLECTIONS
 
     fields: dict = {"method": plan.to_dict()}
+    report.say(f"method {plan.method}: {plan.reason}")
     if plan.method == "hybrid":
         st = result.stats
         near = int(np.sum(result.method == "rays"))
