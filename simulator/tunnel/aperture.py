@@ -30,7 +30,7 @@ from raypath.physics.materials import SPEED_OF_LIGHT
 from raypath.simulator import budget
 from raypath.simulator.tunnel.rays import (Segments, hammersley_directions, trace_free,
                                            trace_sequence)
-from raypath.simulator.tunnel.results import _pol_vector, reflection_jones
+from raypath.simulator.tunnel.results import pol_vector, reflection_jones
 from raypath.visibility.tunnel_geometry import Tunnel
 
 FloatArray = npt.NDArray[np.float64]
@@ -123,7 +123,7 @@ def trace_apertures(tunnel: Tunnel, tx: FloatArray, s_list: list[float], frequen
         tr = {k: v[good] for k, v in tr.items()}
         jones = reflection_jones(tunnel, f, dirs[r], tr["d_last"], order_hit[i, r], seq,
                                  tr["k_in"], tr["normals"], tr["cos_inc"])      # (P, 2, 2)
-        basis = np.stack([_pol_vector(tr["d_last"], "V"), _pol_vector(tr["d_last"], "H")],
+        basis = np.stack([pol_vector(tr["d_last"], "V"), pol_vector(tr["d_last"], "H")],
                          axis=1)                                                 # (P, 2, 3)
         e = np.einsum("prt,prc->ptc", jones, basis)                              # (P, 2 tx, 3)
         cos_t = np.abs(tr["d_last"] @ tangents[i])

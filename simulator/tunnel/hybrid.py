@@ -52,10 +52,10 @@ import numpy.typing as npt
 
 from raypath.physics.materials import SPEED_OF_LIGHT
 from raypath.simulator.tunnel.aperture import trace_apertures
-from raypath.simulator.tunnel.modes import (Bend, TunnelModes, _assemble, cross_section_mesh,
+from raypath.simulator.tunnel.modes import (Bend, TunnelModes, assemble_fem, cross_section_mesh,
                                             solve_modes)
 from raypath.simulator.tunnel.rays import TunnelInputError
-from raypath.simulator.tunnel.results import _pol_vector
+from raypath.simulator.tunnel.results import pol_vector
 from raypath.visibility.tunnel_geometry import (CircularProfile, CurvedSection,
                                                 RectangularProfile, Tunnel)
 
@@ -303,7 +303,7 @@ class HybridTunnelSolver:
                 [rxs[win]]
             rays = self.ray_solver(tunnel, tx, np.concatenate(ray_rx), frequency_hz=f)
             fields = _ray_fields(rays, f, sum(r.shape[0] for r in ray_rx))   # (n, 2 tx, 3)
-            m_proj = _assemble(pmesh, rho)[2]
+            m_proj = assemble_fem(pmesh, rho)[2]
             n0 = int(near.sum())
             sec_amps = []
             for i, s_sec in enumerate(s_secs):
@@ -489,7 +489,7 @@ def _ray_fields(rays, frequency_hz: float, n_rx: int) -> npt.NDArray[np.complex1
         return out
     jon = rays.jones(frequency_hz)                           # (P, 2 rx, 2 tx)
     ph = np.exp(-2j * np.pi * frequency_hz * rays.delay_s)
-    basis = np.stack([_pol_vector(rays.d_arrival, "V"), _pol_vector(rays.d_arrival, "H")],
+    basis = np.stack([pol_vector(rays.d_arrival, "V"), pol_vector(rays.d_arrival, "H")],
                      axis=1)                                 # (P, 2, 3)
     vec = np.einsum("prt,prc->ptc", jon, basis) * ph[:, None, None]
     for t in range(2):

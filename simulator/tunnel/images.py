@@ -240,9 +240,9 @@ def _geometry_kernel(tx_x, tx_u, tx_v, rx_x, img_u, img_v, w, h, ids, prim, vert
 
 
 def _pol_vectors(k: FloatArray) -> tuple[FloatArray, FloatArray]:
-    from raypath.simulator.tunnel.results import _pol_vector
+    from raypath.simulator.tunnel.results import pol_vector
 
-    return _pol_vector(k, "V"), _pol_vector(k, "H")
+    return pol_vector(k, "V"), pol_vector(k, "H")
 
 
 # -- the solver ---------------------------------------------------------------------------
@@ -262,7 +262,7 @@ class ImageTunnelSolver:
                  progress=None) -> "ImageTunnelPaths":
         """Every image path to each receiver (``frequency_hz`` and ``progress`` are
         accepted for the interface of :class:`.solver.TunnelSolver` and not needed)."""
-        from raypath.simulator.tunnel.solver import _check_inside
+        from raypath.simulator.tunnel.solver import check_inside
 
         t0 = time.perf_counter()
         ok, why = image_method_applies(tunnel)
@@ -275,8 +275,8 @@ class ImageTunnelSolver:
         rxs = np.atleast_2d(np.asarray(receivers, dtype=np.float64))
         if rxs.ndim != 2 or rxs.shape[1] != 3 or rxs.shape[0] == 0:
             raise TunnelInputError("receivers must be an (M, 3) array of positions, M >= 1")
-        _check_inside(tunnel, tx[None, :], "transmitter")
-        _check_inside(tunnel, rxs, "receiver")
+        check_inside(tunnel, tx[None, :], "transmitter")
+        check_inside(tunnel, rxs, "receiver")
         k = int(self.max_reflections)
         per_rx = paths_per_receiver(k)
         total = per_rx * rxs.shape[0]

@@ -27,7 +27,7 @@ import numpy.typing as npt
 from raypath.simulator.tunnel.hybrid import HybridTunnelSolver, default_transition_m
 from raypath.simulator.tunnel.images import ImageTunnelSolver, image_method_applies
 from raypath.simulator.tunnel.rays import TunnelInputError
-from raypath.simulator.tunnel.solver import MAX_AUTO_RAYS, TunnelSolver, _launch_directions, \
+from raypath.simulator.tunnel.solver import MAX_AUTO_RAYS, TunnelSolver, launch_directions, \
     rays_needed
 from raypath.visibility.tunnel_geometry import (CurvedSection, RectangularProfile, Tunnel,
                                                 build_tunnel)
@@ -168,7 +168,7 @@ def plan_tunnel(tunnel: Tunnel, tx: npt.ArrayLike, receivers: npt.ArrayLike,
         reason += f"; launch cone {DEFAULT_CURVED_CONE_DEG:g} deg about the axis (default)"
     if rays is None:
         half = np.pi if cone_half_angle_deg is None else np.radians(cone_half_angle_deg)
-        omega = _launch_directions(2, tunnel.axis_point([s_tx])[1][0], half, (0.0, 0.0))[1]
+        omega = launch_directions(2, tunnel.axis_point([s_tx])[1][0], half, (0.0, 0.0))[1]
         # rays must reach the farthest receiver, or the transition window (hybrid)
         reach = rxs
         if method == "hybrid":

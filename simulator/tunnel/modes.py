@@ -323,7 +323,7 @@ class TunnelModes:
         return np.linalg.solve(self.gram(), rhs)
 
 
-def _assemble(mesh: CrossSectionMesh, rho_fn):
+def assemble_fem(mesh: CrossSectionMesh, rho_fn):
     """P1 stiffness ``int rho grad.grad``, masses ``int rho`` and ``int 1/rho`` (sparse)."""
     p = mesh.nodes[mesh.triangles]                        # (T, 3, 2)
     e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
@@ -380,7 +380,7 @@ def solve_modes(profile: RectangularProfile | CircularProfile, materials: dict,
             spacing = min(spacing, 0.1 * (bend.radius / (2 * k * k)) ** (1 / 3))
     mesh = cross_section_mesh(profile, spacing)
     rho_fn = (lambda u: np.ones_like(u)) if bend is None else bend.rho
-    stiff, m_rho, m_inv = _assemble(mesh, rho_fn)
+    stiff, m_rho, m_inv = assemble_fem(mesh, rho_fn)
     n = mesh.nodes.shape[0]
     # wall term: int rho j k E^T N^-1 W over the boundary edges (edge mass L/6 [2 1; 1 2])
     pe = mesh.nodes[mesh.edges]

@@ -26,7 +26,7 @@ Polarization = Literal["V", "H"]
 
 # -- results ----------------------------------------------------------------------------
 
-def _pol_vector(k: FloatArray, pol: Polarization) -> FloatArray:
+def pol_vector(k: FloatArray, pol: Polarization) -> FloatArray:
     """theta-hat (V) or phi-hat (H) of the direction k (n, 3)."""
     rho = np.hypot(k[:, 0], k[:, 1])
     safe = rho > 1e-12
@@ -57,7 +57,7 @@ def reflection_jones(tunnel: Tunnel, frequency_hz: float, d_launch: FloatArray,
     ``cos_inc`` are (P, K[, 3]) as in :class:`TunnelPaths`.
     """
     f = float(frequency_hz)
-    field = np.stack([_pol_vector(d_launch, "V"), _pol_vector(d_launch, "H")],
+    field = np.stack([pol_vector(d_launch, "V"), pol_vector(d_launch, "H")],
                      axis=1).astype(np.complex128)                     # (P, 2, 3)
     kmax = surfaces.shape[1] if surfaces.ndim == 2 else 0
     roles = np.array([s.role for s in tunnel.surfaces])
@@ -94,7 +94,7 @@ def reflection_jones(tunnel: Tunnel, frequency_hz: float, d_launch: FloatArray,
         ep = np.einsum("itj,ij->it", e, p_i)
         field[act] = (r_te[:, None] * es)[:, :, None] * s[:, None, :] + \
             (r_tm[:, None] * ep)[:, :, None] * p_r[:, None, :]
-    rx_basis = np.stack([_pol_vector(d_arrival, "V"), _pol_vector(d_arrival, "H")],
+    rx_basis = np.stack([pol_vector(d_arrival, "V"), pol_vector(d_arrival, "H")],
                         axis=1)                                        # (P, 2, 3)
     return np.einsum("irj,itj->irt", rx_basis, field)
 

@@ -227,8 +227,8 @@ class TunnelSolver:
         rxs = np.atleast_2d(np.asarray(receivers, dtype=np.float64))
         if rxs.ndim != 2 or rxs.shape[1] != 3 or rxs.shape[0] == 0:
             raise TunnelInputError("receivers must be an (M, 3) array of positions, M >= 1")
-        _check_inside(tunnel, tx[None, :], "transmitter")
-        _check_inside(tunnel, rxs, "receiver")
+        check_inside(tunnel, tx[None, :], "transmitter")
+        check_inside(tunnel, rxs, "receiver")
         budget.check(budget.tunnel_segments(int(self.rays), int(self.max_reflections)),
                      self.budget_s)
         report = progress or (lambda stage, frac: None)
@@ -244,7 +244,7 @@ class TunnelSolver:
         report("launching", 0.0)
         parts = []
         for tag, (n_part, shift) in enumerate(zip(split, [(0.0, 0.0), HALF_SHIFT])):
-            dirs, omega = _launch_directions(n_part, tangent[0], half, shift)
+            dirs, omega = launch_directions(n_part, tangent[0], half, shift)
             alpha = np.sqrt(omega / dirs.shape[0])
             c = self._launch(tunnel, tx, rxs, dirs, alpha, frequency_hz, stats,
                              bin_alpha=np.sqrt(omega / n_rays))
@@ -598,7 +598,7 @@ HALF_SHIFT = (0.5, 0.6180339887498949)
 """Cranley-Patterson shift of the second half of every launch (golden-ratio offset)."""
 
 
-def _launch_directions(n: int, axis: FloatArray, half: float, shift) -> tuple[FloatArray, float]:
+def launch_directions(n: int, axis: FloatArray, half: float, shift) -> tuple[FloatArray, float]:
     """``n`` launch directions over the sphere, or half each way in the two cones of
     half-angle ``half`` [rad] about ``axis``, and their total solid angle [sr]."""
     if half >= np.pi - 1e-12:
@@ -737,7 +737,7 @@ def _sigma_min(j: FloatArray) -> FloatArray:
     return np.sqrt(np.maximum(0.5 * (g00 + g11 - disc), 0.0))
 
 
-def _check_inside(tunnel: Tunnel, pts: FloatArray, what: str) -> None:
+def check_inside(tunnel: Tunnel, pts: FloatArray, what: str) -> None:
     if not np.all(np.isfinite(pts)):
         raise TunnelInputError(f"{what} positions must be finite numbers")
     loc = tunnel.locate(pts)
