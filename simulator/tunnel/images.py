@@ -260,11 +260,14 @@ class ImageTunnelSolver:
     def __call__(self, tunnel: Tunnel, transmitters: npt.ArrayLike,
                  receivers: npt.ArrayLike, frequency_hz: float | None = None, *,
                  progress=None) -> "ImageTunnelPaths":
-        """Every image path to each receiver (``frequency_hz`` and ``progress`` are
-        accepted for the interface of :class:`.solver.TunnelSolver` and not needed)."""
+        """Every image path to each receiver (``frequency_hz`` is accepted for the
+        interface of :class:`.solver.TunnelSolver` and not needed; ``progress(stage,
+        fraction)`` is called at the start and the end)."""
         from raypath.simulator.tunnel.solver import check_inside
 
         t0 = time.perf_counter()
+        report = progress or (lambda stage, frac: None)
+        report("image paths", 0.0)
         ok, why = image_method_applies(tunnel)
         if not ok:
             raise TunnelInputError(f"the image method does not apply: {why}")
@@ -300,8 +303,10 @@ class ImageTunnelSolver:
         d0 = np.stack([dx, du, dv], axis=1) / length[:, None]
         flip = np.stack([np.ones_like(dx), np.where(mm % 2 == 0, 1.0, -1.0),
                          np.where(nn % 2 == 0, 1.0, -1.0)], axis=1)
+        report("image paths", 0.5)
         order = np.argsort(length, kind="stable")
         order = order[np.argsort(rx_i[order], kind="stable")]     # by receiver, then length
+        report("done", 1.0)
         stats = {"method": "image", "max_reflections": k, "paths_per_receiver": per_rx,
                  "completeness": 1.0, "t_total_s": time.perf_counter() - t0}
         return ImageTunnelPaths(
