@@ -263,7 +263,7 @@ class ImageTunnelSolver:
         """Every image path to each receiver (``frequency_hz`` is accepted for the
         interface of :class:`.solver.TunnelSolver` and not needed; ``progress(stage,
         fraction)`` is called at the start and the end)."""
-        from raypath.simulator.tunnel.solver import check_inside
+        from raypath.simulator.tunnel.solver import check_devices
 
         t0 = time.perf_counter()
         report = progress or (lambda stage, frac: None)
@@ -271,15 +271,7 @@ class ImageTunnelSolver:
         ok, why = image_method_applies(tunnel)
         if not ok:
             raise TunnelInputError(f"the image method does not apply: {why}")
-        tx = np.asarray(transmitters, dtype=np.float64)
-        if tx.size != 3:
-            raise TunnelInputError("give one transmitter position (x, y, z) [m] per call")
-        tx = tx.reshape(3)
-        rxs = np.atleast_2d(np.asarray(receivers, dtype=np.float64))
-        if rxs.ndim != 2 or rxs.shape[1] != 3 or rxs.shape[0] == 0:
-            raise TunnelInputError("receivers must be an (M, 3) array of positions, M >= 1")
-        check_inside(tunnel, tx[None, :], "transmitter")
-        check_inside(tunnel, rxs, "receiver")
+        tx, rxs = check_devices(tunnel, transmitters, receivers)
         k = int(self.max_reflections)
         per_rx = paths_per_receiver(k)
         total = per_rx * rxs.shape[0]

@@ -219,16 +219,7 @@ class TunnelSolver:
             ``progress(stage, fraction)``.
         """
         t_start = time.perf_counter()
-        tx = np.asarray(transmitters, dtype=np.float64)
-        if tx.size != 3:
-            raise TunnelInputError("give one transmitter position (x, y, z) [m] per call, "
-                                   f"got shape {tx.shape}")
-        tx = tx.reshape(3)
-        rxs = np.atleast_2d(np.asarray(receivers, dtype=np.float64))
-        if rxs.ndim != 2 or rxs.shape[1] != 3 or rxs.shape[0] == 0:
-            raise TunnelInputError("receivers must be an (M, 3) array of positions, M >= 1")
-        check_inside(tunnel, tx[None, :], "transmitter")
-        check_inside(tunnel, rxs, "receiver")
+        tx, rxs = check_devices(tunnel, transmitters, receivers)
         budget.check(budget.tunnel_segments(int(self.rays), int(self.max_reflections)),
                      self.budget_s)
         report = progress or (lambda stage, frac: None)
@@ -735,6 +726,23 @@ def _sigma_min(j: FloatArray) -> FloatArray:
     g01 = np.einsum("ij,ij->i", j[:, :, 0], j[:, :, 1])
     disc = np.sqrt(np.maximum((g00 - g11) ** 2 + 4.0 * g01 * g01, 0.0))
     return np.sqrt(np.maximum(0.5 * (g00 + g11 - disc), 0.0))
+
+
+def check_devices(tunnel: Tunnel, transmitters: npt.ArrayLike,
+                  receivers: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """One transmitter (3,) and the receivers (M, 3) [m], both inside the tunnel, or a
+    TunnelInputError saying what is wrong."""
+    tx = np.asarray(transmitters, dtype=np.float64)
+    if tx.size != 3:
+        raise TunnelInputError("give one transmitter position (x, y, z) [m] per call, "
+                               f"got shape {tx.shape}")
+    tx = tx.reshape(3)
+    rxs = np.atleast_2d(np.asarray(receivers, dtype=np.float64))
+    if rxs.ndim != 2 or rxs.shape[1] != 3 or rxs.shape[0] == 0:
+        raise TunnelInputError("receivers must be an (M, 3) array of positions, M >= 1")
+    check_inside(tunnel, tx[None, :], "transmitter")
+    check_inside(tunnel, rxs, "receiver")
+    return tx, rxs
 
 
 def check_inside(tunnel: Tunnel, pts: FloatArray, what: str) -> None:
