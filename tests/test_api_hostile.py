@@ -352,15 +352,16 @@ def test_keys_see_only_their_own_jobs_and_scenes(tmp_path):
 
 # ------------------------------------------------------------- retention
 def test_retention_removes_expired_results_but_not_a_running_job(tmp_path):
-    srv = Server(tmp_path, env={"RAYPATH_RETENTION_S": "3", "RAYPATH_SWEEP_S": "0.5",
+    # a short retention, so the sweep comes while SLOW is surely still running
+    srv = Server(tmp_path, env={"RAYPATH_RETENTION_S": "1", "RAYPATH_SWEEP_S": "0.2",
                                 "RAYPATH_WORKERS": "2"}).start()
     try:
         with httpx.Client(base_url=srv.url, timeout=30) as c:
             quick = c.post("/v1/coverage", json=COVERAGE).json()
             assert _wait(c, quick["id"])["state"] == "done"
+            assert (tmp_path / "jobs" / quick["id"] / "result").is_dir()
             slow = c.post("/v1/coverage", json=SLOW).json()
             _wait(c, slow["id"], states=("running",))
-            assert (tmp_path / "jobs" / quick["id"] / "result").is_dir()
             deadline = time.monotonic() + 20
             while (tmp_path / "jobs" / quick["id"]).exists() and time.monotonic() < deadline:
                 time.sleep(0.2)
