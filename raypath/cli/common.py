@@ -133,9 +133,11 @@ def load_scene_cli(spec: str, report: "Report | None" = None):
     (an object without a material, ...) go to ``report``."""
     from raypath.simulator.io.scenes import load_scene
 
+    t0 = time.perf_counter()
     with progress_bar(f"loading {spec}") as progress:
         scene = load_scene(spec, progress=progress)
     if report is not None:
+        report.stages["load"] = report.stages.get("load", 0.0) + time.perf_counter() - t0
         report.warn_all(scene.warnings)
     return scene
 
@@ -241,7 +243,35 @@ class Report:
         self.data: dict[str, Any] = {"command": command}
         self.warnings: list[str] = []
         self.files: list[str] = []
+        self.stages: dict[str, float] = {}
         self.t0 = time.perf_counter()
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        """Time a stage of the command itself (``output``: writing the files)."""
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.stages[name] = self.stages.get(name, 0.0) + time.perf_counter() - t0
+
+    def facts(self, metadata: dict | None) -> None:
+        """A result's plan, stage times and error estimates (``metadata["plan"]``,
+        ``["timings_s"]``, ``["errors"]``): one line each in the summary, and kept for
+        summary.json (the command's own load and output times are added by
+        :meth:`finish`)."""
+        metadata = metadata or {}
+        plan, errors = metadata.get("plan"), metadata.get("errors")
+        if plan:
+            self.data["plan"] = plan
+            skipped = ", ".join(plan.get("skipped", {})) or "nothing"
+            self.say(f"plan: {plan['solver']}; built {', '.join(plan['used'])}; "
+                     f"skipped {skipped}")
+        if metadata.get("timings_s"):
+            self.data["timings_s"] = dict(metadata["timings_s"])
+        if errors is not None:
+            self.data["errors"] = errors
+            self.say(f"errors: {describe_errors(errors)}")
 
     def warn(self, message: str) -> None:
         if message not in self.warnings:
@@ -263,6 +293,12 @@ class Report:
         from raypath.simulator.io.files import json_bytes, write_atomic
 
         self.data.update(figures)
+        if self.stages or "timings_s" in self.data:
+            timings = {**self.data.get("timings_s", {}),
+                       **{k: round(v, 6) for k, v in self.stages.items()}}
+            order = ("load", "plan", "structures", "geometric", "physical", "output")
+            self.data["timings_s"] = dict(sorted(
+                timings.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else 99))
         self.data["warnings"] = list(self.warnings)
         self.data["seconds"] = round(time.perf_counter() - self.t0, 3)
         if out_dir is not None:
@@ -272,6 +308,36 @@ class Report:
         if self.as_json:
             typer.echo(json_bytes(self.data).decode())
         return self.data
+
+
+def _short(value: Any) -> str:
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
+
+
+def describe_errors(errors: dict) -> str:
+    """One line of a result's error estimates: each field's worst value (and median)."""
+    parts = []
+    for name, value in errors.items():
+        if value is None or value == [] or value == {}:
+            continue
+        if isinstance(value, dict):
+            if "bound_db" in value and "max" not in value:
+                parts.append(f"{name} {_short(value['bound_db'])} dB")
+            elif "max" in value:
+                unit = " dB" if name == "cell_averaging" else ""
+                parts.append(f"{name} max {_short(value['max'])}{unit} "
+                             f"(median {_short(value['median'])})")
+            elif value.get("min_ks") is not None:
+                parts.append(f"{name} min k*s {_short(value['min_ks'])}"
+                             f" ({value.get('paths_below', 0)} paths under "
+                             f"{_short(value.get('threshold'))})")
+            continue
+        if isinstance(value, list):
+            if all(isinstance(v, str) for v in value):
+                parts.append(f"{name} {', '.join(value)}")
+            continue
+        parts.append(f"{name} {_short(value)}")
+    return "; ".join(parts) or "none reported"
 
 
 def out_folder(out: Path) -> Path:

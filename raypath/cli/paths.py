@@ -137,8 +137,10 @@ def paths(
                         Receivers(points, antenna=ant), f)
         report.warn_all(result.metadata.get("warnings", []))
         report.warn_all(no_path_warnings(result.rx, labels, len(points)))
+        report.facts(result.metadata)
         if folder is not None:
-            write_paths_folder(result, folder, report, labels)
+            with report.stage("output"):
+                write_paths_folder(result, folder, report, labels)
     if not as_json and out_console.is_terminal:
         _print_table(result, report.say)
     else:

@@ -46,6 +46,7 @@ field is steep across its transition zones. ``strongest`` and the metadata's
 
 from __future__ import annotations
 
+import copy
 import time
 from typing import Any, Callable, Literal
 
@@ -60,9 +61,11 @@ from raypath.simulator.coverage.tasks import PAIR_CHUNK, pairs_task, points_task
 from raypath.simulator.coverage.tree import PathTree, path_tree
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.interactions import INTERACTION_LETTERS
-from raypath.simulator.paths.pruning import resolve_pruning
+from raypath.simulator.paths.accuracy import UTD_MIN_KS, material_validity
+from raypath.simulator.paths.accuracy import summary as accuracy_summary
 from raypath.simulator.paths.pruning import get_generator
 from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.plan import Stages, build_structures, plan_paths
 from raypath.simulator.scene.checks import inside_closed_bodies
 from raypath.simulator.tasks import SHARED, chunks, merge_stats, run_tasks
 
@@ -88,8 +91,10 @@ class CoverageSolver:
         receiver-side Keller-cone screen).
     pruning : {"auto", "graph", "visible", "beam", "none"}
         Candidate generator (:mod:`raypath.simulator.paths.candidates`, :class:`RootVisibleBeam`);
-        ``"auto"`` (default, :func:`resolve_pruning`) uses the visibility graph when the
-        scene's graph is in the on-disk cache. All give the same paths.
+        ``"auto"`` (default) lets the planner choose (:func:`raypath.simulator.plan.plan_paths`):
+        the visibility graph when it is cached or when its cost model says the build
+        pays over the map's transmitters and cells, else beam or visible-root pruning.
+        All give the same paths.
     sub_samples : int
         k: each cell is averaged over k x k points (1: the cell centre).
     cell_average : {"points", "adaptive", "area"}
@@ -240,11 +245,24 @@ class CoverageSolver:
         if adaptive and grid.cell_m is None:
             raise RaypathError(f"{self.cell_average} cell averaging needs a plane grid "
                                "(plane_grid)")
-        mask = (inside_closed_bodies(scene, grid.points) if self.mask_buildings
-                else np.zeros(grid.num_cells, dtype=bool))
-        pruning = resolve_pruning(scene, self.pruning)
+        stages = Stages()
         n_tx, n_cells = len(txs), grid.num_cells
-        acc = _Layers(n_tx, n_cells)
+        with stages("plan"):
+            plan = plan_paths(scene, self.paths, kind="coverage", n_transmitters=n_tx,
+                              n_receivers=n_cells * self.sub_samples ** 2,
+                              pruning=self.pruning, cell_average=self.cell_average)
+        build_structures(scene, plan, stages)
+        pruning = plan.settings["pruning"] or "beam"
+        paths = self.paths
+        if plan.settings["max_num_diffractions"] != paths.max_num_diffractions:
+            paths = copy.copy(paths)          # diffraction asked, the scene has no wedge
+            paths.max_num_diffractions = 0
+            paths.max_depth = min(paths.max_depth,
+                                  paths.max_num_reflections + paths.max_num_transmissions)
+        with stages("structures"):
+            mask = (inside_closed_bodies(scene, grid.points) if self.mask_buildings
+                    else np.zeros(grid.num_cells, dtype=bool))
+        acc = _Layers(n_tx, n_cells, paths.max_depth)
         warnings: set[str] = set()
         stats: dict[str, float] = {}
         timings = {"tree_s": 0.0, "trace_and_field_s": 0.0}
@@ -254,11 +272,13 @@ class CoverageSolver:
             def cost_check(level_sizes: list, factor: float) -> None:
                 budget.check(self.estimate(level_sizes, grid, n_tx), self.budget_s, factor)
 
-            tree = path_tree(scene, tx, self.paths, pruning, cost_check)
+            tree = path_tree(scene, tx, paths, pruning, cost_check,
+                             wedges=plan.uses("wedges"))
             candidates.append(tree.num_candidates)
             cost_check(tree.level_sizes, 1.0)
             t2 = time.perf_counter()
             timings["tree_s"] += t2 - t1
+            stages.add("geometric", t2 - t1)
             SHARED.update(scene=scene, tree=tree, tx=tx, los=self.paths.los, frequency_hz=f,
                            surface_model=self.paths.surface_model,
                            lit_region=self.paths.diffraction_lit_region,
@@ -273,14 +293,25 @@ class CoverageSolver:
             finally:
                 SHARED.clear()
             timings["trace_and_field_s"] += time.perf_counter() - t2
+            stages.add("geometric_and_physical", time.perf_counter() - t2)
             if progress:
                 progress((t + 1) / n_tx)
         meta = {"solver": self.settings(), "pruning_used": pruning, "scene": scene.name,
                 "scene_hash": scene.content_hash, "frequency_hz": f, "cells": n_cells,
-                "masked_cells": int(mask.sum()), "mechanisms": _mechanisms(self.paths),
+                "masked_cells": int(mask.sum()), "mechanisms": _mechanisms(paths),
                 "candidates_per_transmitter": candidates, "stats": stats, "timings": timings,
-                "seconds": time.perf_counter() - t0, "warnings": sorted(warnings)}
-        return acc.finish(grid, f, txs, mask, self.tx_power_dbm, self.noise_dbm, meta)
+                "seconds": time.perf_counter() - t0, "warnings": sorted(warnings),
+                "plan": plan.as_dict(), "timings_s": stages.as_dict()}
+        cmap = acc.finish(grid, f, txs, mask, self.tx_power_dbm, self.noise_dbm, meta)
+        meta["errors"] = {"truncation": acc.truncation(),
+                          "cell_averaging": cell_averaging_error(
+                              cmap.path_gain_db, self.cell_average, self.sub_samples,
+                              self.refine_db),
+                          "utd": {"min_ks": None, "threshold": UTD_MIN_KS,
+                                  "note": "checked per path by PathSolver; maps use the same "
+                                          "model"} if "D" in plan.mechanisms else None,
+                          "materials_outside_validity": material_validity(scene, f)}
+        return cmap
 
     # ------------------------------------------------------------- uniform points
     def _points_layer(self, acc: "_Layers", t: int, grid: Grid, mask, warnings, stats) -> None:
@@ -495,8 +526,10 @@ def _dilate(pair_key: IntArray, pair_cell: IntArray, part: IntArray, shape: tupl
 class _Layers:
     """Per-transmitter accumulators of a map: power, path counts, strongest path type."""
 
-    def __init__(self, n_tx: int, n_cells: int) -> None:
+    def __init__(self, n_tx: int, n_cells: int, last_order: int = 0) -> None:
         self.power = np.zeros((n_tx, n_cells))
+        self.last_order = int(last_order)
+        self.last_order_power = np.zeros((n_tx, n_cells))
         self.counts = np.zeros((n_tx, n_cells), dtype=np.int64)
         self.strongest = np.full((n_tx, n_cells), -1, dtype=np.int64)
         self.best_path = np.zeros((n_tx, n_cells))
@@ -507,6 +540,9 @@ class _Layers:
         """Record the type of the strongest contribution per cell (keys: candidate keys)."""
         if not len(p):
             return
+        if self.last_order > 0:
+            np.add.at(self.last_order_power[t], cells,
+                      np.where(_key_orders(key, tree) == self.last_order, p, 0.0))
         codes = _key_codes(key, tree, self.types)
         order = np.argsort(p, kind="stable")  # later (stronger) writes win
         better = p[order] > self.best_path[t, cells[order]]
@@ -543,6 +579,65 @@ class _Layers:
             strongest=strongest.reshape((n_tx,) + shape),
             path_types=types, mask=mask.reshape(shape),
             best_server=best.reshape(shape), sinr_db=sinr.reshape(shape), metadata=meta)
+
+
+    def truncation(self) -> dict:
+        """Per transmitter, the order-truncation estimate over the cells that receive
+        power: max, median, 95th percentile of (last-order power / total)
+        (:mod:`raypath.simulator.paths.accuracy`)."""
+        ratio = np.divide(self.last_order_power, self.power,
+                          out=np.zeros_like(self.power), where=self.power > 0)
+        return {"last_order": self.last_order,
+                "meaning": "power of the last order over the total, over the cells reached",
+                "per_transmitter": [accuracy_summary(r[p > 0]) for r, p in
+                                    zip(ratio, self.power)],
+                **accuracy_summary(ratio[self.power > 0])}
+
+
+def _key_orders(key: IntArray, tree: PathTree) -> IntArray:
+    """Interactions of each candidate key (-1: LOS, order 0)."""
+    offsets = tree.offsets
+    lengths = np.array([g[0].shape[1] for g in tree.groups] + [0], dtype=np.int64)
+    g = np.searchsorted(offsets, key, side="right") - 1
+    return np.where(key < 0, 0, lengths[np.clip(g, 0, len(lengths) - 1)])
+
+
+def cell_averaging_error(path_gain_db: FloatArray, cell_average: str, sub_samples: int,
+                         refine_db: float) -> dict:
+    """How far a cell's value may be from the cell's true area average [dB].
+
+    ``area``: exact (0). ``adaptive``: un-refined cells take the mean of four corner
+    powers within ``refine_db`` of each other, so half of it bounds them; refined cells
+    as points. ``points``: a first-order estimate, half the largest change to the four
+    neighbouring cells (the field's variation over one cell), divided by
+    ``sub_samples`` (the sample spacing shrinks by that factor); max, median and 95th
+    percentile over the cells with finite values.
+    """
+    if cell_average == "area":
+        return {"method": "area", "bound_db": 0.0, "meaning": "exact area average"}
+    g = np.asarray(path_gain_db, dtype=np.float64)
+    g = g.reshape((-1,) + g.shape[-2:]) if g.ndim >= 2 else g.reshape(1, -1, 1)
+    spread = np.zeros(g.shape)
+    finite = np.isfinite(g)
+    g = np.where(finite, g, 0.0)
+    for axis in (1, 2):
+        for shift in (1, -1):
+            other = np.roll(g, shift, axis=axis)
+            ok = finite & np.roll(finite, shift, axis=axis)
+            edge = np.zeros(g.shape, dtype=bool)
+            index = [slice(None)] * 3
+            index[axis] = 0 if shift == 1 else -1
+            edge[tuple(index)] = True
+            diff = np.where(ok & ~edge, np.abs(g - other), 0.0)
+            spread = np.maximum(spread, diff)
+    estimate = spread[finite] / (2.0 * sub_samples)
+    out = {"method": cell_average, **accuracy_summary(estimate),
+           "meaning": "half the largest change to a neighbouring cell / sub_samples [dB]"}
+    if cell_average == "adaptive":
+        out["bound_db"] = refine_db / 2.0
+        out["meaning"] = ("un-refined cells within refine_db / 2; refined ones as "
+                          "points: " + out["meaning"])
+    return out
 
 
 def _key_codes(key: IntArray, tree: PathTree, registry: dict[str, int]) -> IntArray:

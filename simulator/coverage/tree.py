@@ -68,10 +68,11 @@ class PathTree:
 
 
 def path_tree(scene, transmitter: npt.ArrayLike, solver: PathSolver, pruning: str,
-              cost_check: CostCheck | None = None) -> PathTree:
+              cost_check: CostCheck | None = None, wedges: bool = True) -> PathTree:
     """The candidate tree of ``transmitter`` (3,) [m] (from the in-memory cache when
     present); ``cost_check`` is the generator's budget check (see
-    :meth:`raypath.simulator.paths.candidates.BruteForce.generate`)."""
+    :meth:`raypath.simulator.paths.candidates.BruteForce.generate`); ``wedges=False``
+    extracts no wedge (the plan needs none)."""
     tx = np.asarray(transmitter, dtype=np.float64).reshape(3)
     key = (scene.content_hash, tuple(tx.tolist()), solver.max_num_reflections,
            solver.max_num_transmissions, solver.max_num_diffractions, solver.max_depth, pruning)
@@ -80,7 +81,7 @@ def path_tree(scene, transmitter: npt.ArrayLike, solver: PathSolver, pruning: st
         _TREES.move_to_end(key)
         return tree
     t0 = time.perf_counter()
-    geometry = FaceGeometry.from_scene(scene)
+    geometry = FaceGeometry.from_scene(scene, wedges=wedges or bool(solver.max_num_diffractions))
     groups = []
     if solver.max_depth > 0 and len(geometry):
         gen = get_generator(pruning)

@@ -87,6 +87,12 @@ class TreeTooLarge(RaypathError):
                          f"RAYPATH_MAX_CANDIDATES")
 
 
+def _wedge_arrays(w) -> dict:
+    return {"wedge_start": w.start, "wedge_end": w.end,
+            "wedge_faces": np.stack([w.face0, w.facen], axis=1),
+            "wedge_frame": np.stack([w.n0, w.nn, w.t0, w.tn], axis=1)}
+
+
 @dataclass(frozen=True, eq=False)
 class FaceGeometry:
     """Per-face arrays the image method needs (frequency-free, from ``Scene.faces``).
@@ -126,7 +132,9 @@ class FaceGeometry:
     wedge_frame: FloatArray = field(default_factory=lambda: np.zeros((0, 4, 3)))
 
     @classmethod
-    def from_scene(cls, scene) -> "FaceGeometry":
+    def from_scene(cls, scene, wedges: bool = True) -> "FaceGeometry":
+        """The scene's face arrays; with ``wedges=False`` no wedge is extracted (a
+        request without diffraction and without the visibility graph needs none)."""
         faces, v, t = scene.faces, scene.vertices, scene.triangles
         n_faces = len(faces)
         kmax = max((len(x) for x in faces.triangles), default=1)
@@ -144,11 +152,7 @@ class FaceGeometry:
                    tri_a=corners[:, :, 0], tri_e1=corners[:, :, 1] - corners[:, :, 0],
                    tri_e2=corners[:, :, 2] - corners[:, :, 0],
                    num_triangles=np.array([len(x) for x in faces.triangles], dtype=np.int64),
-                   scale=float(scene.scale), wedge_start=scene.wedges.start,
-                   wedge_end=scene.wedges.end,
-                   wedge_faces=np.stack([scene.wedges.face0, scene.wedges.facen], axis=1),
-                   wedge_frame=np.stack([scene.wedges.n0, scene.wedges.nn, scene.wedges.t0,
-                                         scene.wedges.tn], axis=1))
+                   scale=float(scene.scale), **(_wedge_arrays(scene.wedges) if wedges else {}))
 
     def __len__(self) -> int:
         return len(self.offset)

@@ -64,6 +64,7 @@ from raypath.simulator import budget
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.io.visibility_cache import cached_graph
 from raypath.simulator.paths import diffraction
+from raypath.simulator.paths.accuracy import path_errors
 from raypath.simulator.paths.candidates import FaceGeometry
 from raypath.simulator.paths.diffraction_field import check_model
 from raypath.simulator.paths.field import SURFACE_MODELS, SurfaceModel, evaluate
@@ -72,6 +73,7 @@ from raypath.simulator.paths.graph_pruning import GraphPruned
 from raypath.simulator.paths.image_method import assemble, solve_group
 from raypath.simulator.paths.pathset import PathSet
 from raypath.simulator.paths.pruning import get_generator
+from raypath.simulator.plan import Plan, Stages, build_structures, plan_paths
 from raypath.simulator.scene.devices import Receivers, Transmitter
 from raypath.visibility.graph import GraphOptions, VisibilityGraph
 
@@ -164,11 +166,24 @@ class PathSolver:
                 "diffraction_model": self.diffraction_model}
 
     # ------------------------------------------------------------------ stages
+    def plan(self, scene, n_receivers: int = 1, n_frequencies: int = 1,
+             kind: str = "paths"):
+        """The :class:`raypath.simulator.plan.Plan` of a trace of this solver on ``scene``:
+        mechanisms, structures (built and skipped, with reasons), the pruning."""
+        return plan_paths(scene, self, kind=kind, n_receivers=n_receivers,
+                          n_frequencies=n_frequencies)
+
     def trace(self, scene, transmitters: npt.ArrayLike | Transmitter,
-              receivers: npt.ArrayLike | Receivers) -> PathGeometry:
+              receivers: npt.ArrayLike | Receivers, *, plan: Plan | None = None,
+              stages: Stages | None = None) -> PathGeometry:
         """Geometric stage (frequency-free): every valid path from the transmitter
         ((3,) or (1, 3) [m], or a :class:`Transmitter`) to ``receivers`` ((n, 3) [m] or
-        :class:`Receivers`)."""
+        :class:`Receivers`).
+
+        ``plan`` (default :meth:`plan`) says what to build; ``stages`` collects the time
+        of the ``plan``, ``structures`` and ``geometric`` stages. The geometry's ``stats``
+        hold the plan (``stats["plan"]``) and those times (``stats["timings_s"]``).
+        """
         if isinstance(transmitters, Transmitter):
             transmitters = transmitters.position
         if isinstance(receivers, Receivers):
@@ -180,39 +195,57 @@ class PathSolver:
         rx = _check_points(receivers, "receiver positions")
         if len(rx) > MAX_RECEIVERS:
             raise RaypathError(f"at most {MAX_RECEIVERS:,} receivers per call, got {len(rx):,}")
-        geometry = FaceGeometry.from_scene(scene)
-        caster = scene.raycaster
-        out: list[tuple] = []
+        stages = Stages() if stages is None else stages
+        if plan is None:
+            with stages("plan"):
+                plan = self.plan(scene, len(rx))
+        build_structures(scene, plan, stages)
+        n_diff = int(plan.settings.get("max_num_diffractions", self.max_num_diffractions))
+        depth = min(self.max_depth, self.max_num_reflections + self.max_num_transmissions
+                    + n_diff)
         stats = {"candidates": [], "pairs_validated": 0}
-        if self.los and len(rx):
-            blocked = caster.occluded(np.broadcast_to(tx, rx.shape), rx)
-            keep = np.flatnonzero(~blocked & (np.linalg.norm(rx - tx, axis=1) > 0))
-            out.append((keep, np.zeros((len(keep), 0), np.int64), np.zeros((len(keep), 0), np.uint8),
-                        np.zeros((len(keep), 0, 3))))
-        if self.max_depth > 0 and len(rx):
-            generator = (self.generator.for_scene(scene) if hasattr(self.generator, "for_scene")
-                         else self.generator)
-            stats["pruning"] = generator.name        # what "auto" chose
-            extra = {"max_num_diffractions": self.max_num_diffractions} if (
-                self.max_num_diffractions) else {}
+        out: list[tuple] = []
+        with stages("structures"):
+            geometry = FaceGeometry.from_scene(scene, wedges=plan.uses("wedges"))
+            generator = None
+            if depth > 0 and len(rx):
+                pruning = plan.settings.get("pruning") or self.pruning
+                generator = self.generator if pruning == self.pruning else \
+                    get_generator(pruning)
+                if hasattr(generator, "for_scene"):
+                    generator = generator.for_scene(scene)
+        with stages("geometric"):
+            caster = scene.raycaster
+            if self.los and len(rx):
+                blocked = caster.occluded(np.broadcast_to(tx, rx.shape), rx)
+                keep = np.flatnonzero(~blocked & (np.linalg.norm(rx - tx, axis=1) > 0))
+                out.append((keep, np.zeros((len(keep), 0), np.int64),
+                            np.zeros((len(keep), 0), np.uint8), np.zeros((len(keep), 0, 3))))
+            if generator is not None:
+                stats["pruning"] = generator.name        # what "auto" chose
+                extra = {"max_num_diffractions": n_diff} if n_diff else {}
 
-            def cost_check(level_sizes: list, factor: float) -> None:
-                budget.check(budget.tree_pairs(level_sizes, len(rx)), self.budget_s, factor)
+                def cost_check(level_sizes: list, factor: float) -> None:
+                    budget.check(budget.tree_pairs(level_sizes, len(rx)), self.budget_s, factor)
 
-            groups = generator.generate(geometry, tx, self.max_num_reflections,
-                                        self.max_num_transmissions, self.max_depth,
-                                        cost_check=cost_check, **extra)
-            cost_check([float(len(g)) for g in groups], 1.0)
-            for group in groups:
-                stats["candidates"].append(len(group))
-                group, diffracted = diffraction.split_group(group)
-                if len(group):
-                    out.append(solve_group(geometry, caster, tx, rx, group, stats))
-                if len(diffracted):
-                    out.append(diffraction.solve_group(
-                        geometry, diffraction.WedgeArrays.from_scene(scene), caster, tx, rx,
-                        diffracted.faces, diffracted.types, stats, self.diffraction_lit_region))
-        return assemble(tx, rx, out, self.max_depth, stats)
+                groups = generator.generate(geometry, tx, self.max_num_reflections,
+                                            self.max_num_transmissions, depth,
+                                            cost_check=cost_check, **extra)
+                cost_check([float(len(g)) for g in groups], 1.0)
+                for group in groups:
+                    stats["candidates"].append(len(group))
+                    group, diffracted = diffraction.split_group(group)
+                    if len(group):
+                        out.append(solve_group(geometry, caster, tx, rx, group, stats))
+                    if len(diffracted):
+                        out.append(diffraction.solve_group(
+                            geometry, diffraction.WedgeArrays.from_scene(scene), caster, tx,
+                            rx, diffracted.faces, diffracted.types, stats,
+                            self.diffraction_lit_region))
+            result = assemble(tx, rx, out, self.max_depth, stats)
+        stats["plan"] = plan.as_dict()
+        stats["timings_s"] = stages.as_dict()
+        return result
 
     def __call__(self, scene, transmitters: npt.ArrayLike | Transmitter,
                  receivers: npt.ArrayLike | Receivers, frequency_hz: float) -> PathSet:
@@ -229,6 +262,10 @@ class PathSolver:
             Receiver positions [m], or :class:`Receivers` with orientation and antenna.
         frequency_hz : float
             Carrier frequency [Hz].
+
+        The path set's metadata hold the plan (``metadata["plan"]``), the time of each
+        stage (``metadata["timings_s"]``) and the error estimates
+        (``metadata["errors"]``, :func:`raypath.simulator.paths.accuracy.path_errors`).
         """
         if isinstance(transmitters, Transmitter):
             tx = transmitters
@@ -240,10 +277,16 @@ class PathSolver:
             tx = Transmitter(tuple(pos[0]))
         rxs = receivers if isinstance(receivers, Receivers) else Receivers(
             _check_points(receivers, "receiver positions"))
-        geometry = self.trace(scene, tx.position, rxs.positions)
-        return evaluate(scene, geometry, frequency_hz, tx, rxs, self.surface_model,
-                        metadata={"solver": self.settings()},
-                        diffraction_model=self.diffraction_model)
+        stages = Stages()
+        geometry = self.trace(scene, tx.position, rxs.positions, stages=stages)
+        with stages("physical"):
+            paths = evaluate(scene, geometry, frequency_hz, tx, rxs, self.surface_model,
+                             metadata={"solver": self.settings()},
+                             diffraction_model=self.diffraction_model)
+            paths.metadata["errors"] = path_errors(scene, paths, self.max_depth)
+        paths.metadata["plan"] = geometry.stats["plan"]
+        paths.metadata["timings_s"] = stages.as_dict()
+        return paths
 
 
 def graph_path_solver(scene, graph: VisibilityGraph | None = None, *,
