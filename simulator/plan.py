@@ -15,12 +15,12 @@ stage times in their metadata (``metadata["plan"]``, ``metadata["timings_s"]``),
 the CLI prints and stores them (summary.json).
 
 Visibility-graph cost model (:func:`graph_pays`): the exact graph costs
-:data:`GRAPH_SECONDS_PER_PAIR` per node pair with sides (about a quarter of the squared
-node count, :data:`GRAPH_PAIRS_PER_NODE2`), once per scene; it then removes a fraction
-:data:`GRAPH_TRACE_SAVING` of the beam-pruned trace time of each transmitter. The
+:data:`GRAPH_SECONDS_PER_PAIR` per node pair with sides (about a fifth of the squared
+node count, :data:`GRAPH_PAIRS_PER_NODE2`), once per scene; each graph-pruned trace
+then costs a fixed time per face plus a small fraction of the beam-pruned trace. The
 graph is built when the saving over the request's transmitters exceeds the build, and
-loaded whenever it is cached (its load costs milliseconds). Constants measured in
-validation/README.md, "Visibility graph: break-even".
+loaded whenever it is cached (its load costs milliseconds). Constants measured by
+validation/graph_break_even.py (validation/README.md, "Visibility graph: break-even").
 """
 
 from __future__ import annotations
@@ -48,12 +48,19 @@ STRUCTURES: dict[str, str] = {
 }
 """Every structure a plan may build, with what it is."""
 
-GRAPH_SECONDS_PER_PAIR = 3e-3
-"""Exact visibility-graph build [s] per node pair left by the side rules, 2 workers."""
-GRAPH_PAIRS_PER_NODE2 = 0.25
-"""Node pairs left by the side rules over (faces + wedges)^2 (0.23-0.26 measured)."""
-GRAPH_TRACE_SAVING = 0.8
-"""Fraction of the beam-pruned geometric stage that graph pruning removes."""
+GRAPH_SECONDS_PER_PAIR = 1.1e-3
+"""Exact visibility-graph build [s] per node pair left by the side rules, 2 workers
+(median of five scenes, 3.6e-4 to 1.6e-3; validation/graph_break_even.py)."""
+GRAPH_PAIRS_PER_NODE2 = 0.22
+"""Node pairs left by the side rules over (faces + wedges)^2 (0.11-0.23 measured)."""
+GRAPH_FIXED_S_PER_FACE = 2.2e-3
+"""Fixed cost of a graph-pruned trace [s] per face (the transmitter's exact visibility
+at the root), whatever the depth: why the graph loses at depths 1 and 2."""
+GRAPH_TRACE_RATIO = 0.05
+"""Beam-pruned trace time left by graph pruning, beyond the fixed cost (0.03-0.1 at
+depths 3 and 4)."""
+BEAM_SECONDS_PER_PAIR = 1.5e-7
+"""Beam-pruned geometric stage [s] per (candidate, receiver) pair (traces over 0.5 s)."""
 GRAPH_MAX_BUILD_S = 600.0
 """The planner never builds a graph estimated to take longer [s]: build it once with
 ``raypath visibility`` and it is used from the cache."""
@@ -161,31 +168,34 @@ def graph_build_seconds(num_faces: int, num_wedges: int) -> float:
 
 
 def graph_pays(scene, orders: tuple[int, int, int, int], n_transmitters: int,
-               n_receivers: int) -> tuple[bool, dict[str, float]]:
+               n_receivers: int, cached: bool = False) -> tuple[bool, dict[str, float]]:
     """Whether building the visibility graph costs less than it saves over
     ``n_transmitters`` traces to ``n_receivers`` each, and the numbers behind it;
-    ``orders`` are (reflections, transmissions, diffractions, depth).
+    ``orders`` are (reflections, transmissions, diffractions, depth); a ``cached``
+    graph costs nothing to build, but still its fixed cost per trace.
 
-    The beam-pruned trace time comes from the a-priori tree size of
-    :mod:`raypath.simulator.paths.cost_model` and the throughputs of
-    :mod:`raypath.simulator.budget`; it is only measured when the build is affordable
-    (at most :data:`GRAPH_MAX_BUILD_S`), since measuring casts rays.
+    Per transmitter the beam-pruned trace takes about :data:`BEAM_SECONDS_PER_PAIR` per
+    (candidate, receiver) pair, with the candidates of the a-priori tree size of
+    :mod:`raypath.simulator.paths.cost_model`; graph pruning takes a fixed
+    :data:`GRAPH_FIXED_S_PER_FACE` per face plus :data:`GRAPH_TRACE_RATIO` of that. The
+    tree size is only measured when the build is affordable (at most
+    :data:`GRAPH_MAX_BUILD_S`), since measuring casts rays.
     """
-    from raypath.simulator import budget
     from raypath.simulator.paths.cost_model import level_sizes, measure_branching
 
     n_faces = len(scene.faces)
     # the graph's nodes include the wedges; estimated (about 2 per face on the shipped
     # and generated scenes) when they are not built, so that planning builds nothing
     n_wedges = len(scene.__dict__["wedges"]) if "wedges" in scene.__dict__ else 2 * n_faces
-    build_s = graph_build_seconds(n_faces, n_wedges)
+    build_s = 0.0 if cached else graph_build_seconds(n_faces, n_wedges)
     out = {"graph_build_s": build_s}
     if build_s > GRAPH_MAX_BUILD_S or orders[3] < 1 or n_faces == 0:
         return False, out
     sizes = level_sizes(measure_branching(scene), *orders)
-    trace_s = budget.tree_pairs([float(s) for s in sizes], max(n_receivers, 1)).seconds
-    saving_s = GRAPH_TRACE_SAVING * trace_s * n_transmitters
-    out.update(beam_trace_s=trace_s, graph_saving_s=saving_s)
+    beam_s = BEAM_SECONDS_PER_PAIR * sum(sizes) * max(n_receivers, 1)
+    graph_s = GRAPH_FIXED_S_PER_FACE * n_faces + GRAPH_TRACE_RATIO * beam_s
+    saving_s = (beam_s - graph_s) * n_transmitters
+    out.update(beam_trace_s=beam_s, graph_trace_s=graph_s, graph_saving_s=saving_s)
     return saving_s > build_s, out
 
 
@@ -208,7 +218,7 @@ def plan_paths(scene, solver, *, kind: str = "paths", n_transmitters: int = 1,
     cell_average : str
         Coverage maps: ``"area"`` builds lit regions.
     """
-    from raypath.simulator.paths.pruning import graph_is_cached, resolve_pruning
+    from raypath.simulator.paths.pruning import VISIBLE_ROOT_FACES, graph_is_cached
 
     pruning = solver.pruning if pruning is None else pruning
     reasons: list[str] = []
@@ -239,28 +249,25 @@ def plan_paths(scene, solver, *, kind: str = "paths", n_transmitters: int = 1,
                     visibility_graph="no interactions requested",
                     visible_roots="no interactions requested")
     elif pruning == "auto":
-        if graph_is_cached(scene):
-            used_pruning = "graph"
-            reasons.append("pruning auto: the scene's visibility graph is cached")
+        cached = graph_is_cached(scene)
+        orders = (solver.max_num_reflections, solver.max_num_transmissions, n_diff,
+                  solver.max_depth)
+        pays, estimates = graph_pays(scene, orders, n_transmitters, n_receivers, cached)
+        if "graph_saving_s" in estimates:
+            how = (f"{'cached' if cached else 'build'} ~{estimates['graph_build_s']:.3g} s, "
+                   f"saves ~{estimates['graph_saving_s']:.3g} s over {n_transmitters} "
+                   f"transmitter(s)")
         else:
-            orders = (solver.max_num_reflections, solver.max_num_transmissions, n_diff,
-                      solver.max_depth)
-            pays, estimates = graph_pays(scene, orders, n_transmitters, n_receivers)
-            if pays:
-                used_pruning = "graph"
-                reasons.append(
-                    f"pruning auto: the visibility graph (build ~{estimates['graph_build_s']:.3g} s)"
-                    f" saves ~{estimates['graph_saving_s']:.3g} s over {n_transmitters} "
-                    f"transmitter(s)")
-            else:
-                used_pruning = resolve_pruning(scene, "auto")
-                why = (f"build ~{estimates['graph_build_s']:.3g} s saves only "
-                       f"~{estimates['graph_saving_s']:.3g} s" if "graph_saving_s" in estimates
-                       else f"build ~{estimates['graph_build_s']:.3g} s is over "
-                            f"{GRAPH_MAX_BUILD_S:g} s (build it once: raypath visibility)")
-                reasons.append(f"pruning auto: {used_pruning}; the visibility graph does not "
-                               f"pay ({why})")
-                skip["visibility_graph"] = f"does not pay for this request ({why})"
+            how = (f"build ~{estimates['graph_build_s']:.3g} s is over {GRAPH_MAX_BUILD_S:g} s;"
+                   f" build it once with raypath visibility")
+        if pays:
+            used_pruning = "graph"
+            reasons.append(f"pruning auto: the visibility graph pays ({how})")
+        else:
+            used_pruning = "visible" if len(scene.faces) > VISIBLE_ROOT_FACES else "beam"
+            reasons.append(f"pruning auto: {used_pruning}; the visibility graph does not "
+                           f"pay ({how})")
+            skip["visibility_graph"] = f"does not pay for this request ({how})"
     else:
         used_pruning = pruning
         reasons.append(f"pruning {pruning!r} as requested")

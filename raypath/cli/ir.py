@@ -93,12 +93,13 @@ def ir(scene: opt.SceneArg,
        as_json: opt.Json = False,
        ) -> None:
     """Compute the impulse response h(t) per bounce order of SCENE's optical links."""
+    import dataclasses
     import importlib.util
-
 
     from raypath.simulator.io.optical_io import read_pulse, summary, write_ir
     from raypath.simulator.optical.montecarlo import impulse_response
     from raypath.simulator.optical.response import convolve_pulse
+    from raypath.simulator.plan import Stages, build_structures, plan_optical
     from raypath.simulator.optical.setup import (OpticalError, device_warnings, make_grid,
                                                  parse_receiver, parse_source, prepare,
                                                  scene_devices)
@@ -126,6 +127,10 @@ def ir(scene: opt.SceneArg,
             receivers = [parse_receiver(_mapping(r, "--receiver"), k)
                          for k, r in enumerate(receiver)]
         report.warn_all(device_warnings(loaded, sources, receivers))
+        stages = Stages()
+        with stages("plan"):
+            plan = plan_optical(method, bounces)
+        build_structures(loaded, plan, stages)
         optical = prepare(loaded, sources, receivers, default_reflectance=default_reflectance)
         grid = make_grid(loaded, sources, receivers, bin_width, bounces, t_max,
                          n_pairs=optical.n_pairs)
@@ -133,17 +138,23 @@ def ir(scene: opt.SceneArg,
             def progress(fraction: float, rel_err: float) -> None:
                 bar(f"rel. std. error {100 * rel_err:.2f}%", fraction)
 
-            res = impulse_response(optical, method, paths, bounces, grid, seed=seed,
-                                   russian_roulette=roulette, progress=progress,
-                                   budget_s=budget)
+            with stages("geometric_and_physical"):
+                res = impulse_response(optical, method, paths, bounces, grid, seed=seed,
+                                       russian_roulette=roulette, progress=progress,
+                                       budget_s=budget)
+        res = dataclasses.replace(res, metadata={"plan": plan.as_dict(),
+                                                 "timings_s": stages.as_dict()})
         waveform = None
         if pulse_data is not None:
             samples, step = pulse_data
             waveform = convolve_pulse(res.h_total[0, 0], grid.bin_width_s, samples,
                                       None if step != step else step)
         make_png = png and importlib.util.find_spec("matplotlib") is not None
-        files = write_ir(res, folder, png=make_png, waveform=waveform,
-                         extra={"scene": loaded.name, "seed": seed, "russian_roulette": roulette})
+        report.facts({**res.metadata, "errors": res.errors()})
+        with report.stage("output"):
+            files = write_ir(res, folder, png=make_png, waveform=waveform,
+                             extra={"scene": loaded.name, "seed": seed,
+                                    "russian_roulette": roulette})
         report.files += [str(p) for p in files.values() if p.name != "summary.json"]
     s = summary(res, {"scene": loaded.name, "seed": seed, "russian_roulette": roulette})
     report.warn_all(s["warnings"])

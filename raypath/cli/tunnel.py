@@ -138,7 +138,8 @@ def tunnel(
         check_number(min_power_db, "--min-power-db", "dB", high=0.0)
         check_number(budget, "--budget", "s", 0.0, low_open=True)
         folder = out_folder(out)
-        tun, info = load_tunnel(tunnel_file)
+        with report.stage("load"):
+            tun, info = load_tunnel(tunnel_file)
         tx_p = _tunnel_transmitter(tx, info)
         rxs = _tunnel_receivers(rx, rx_line, rx_axis, tun, info)
         k_rx = rxs.shape[0] - 1 if cir_rx is None else cir_rx
@@ -150,25 +151,31 @@ def tunnel(
         check_number(transition, "--transition", "m", 0.0, low_open=True)
         plan = plan_tunnel(tun, tx_p, rxs, f, method, max_reflections=max_reflections,
                            rays=rays, cone_half_angle_deg=cone, transition_m=transition)
-        solver = plan.solver(budget_s=budget, min_power_db=min_power_db, n_modes=modes,
-                             aperture_rays=aperture_rays)
         with progress_bar(f"tunnel {info['name']}") as progress:
-            result = solver(tun, tx_p, rxs, frequency_hz=f, progress=progress)
+            result = plan.run(tun, tx_p, rxs, f, progress=progress, budget_s=budget,
+                              min_power_db=min_power_db, n_modes=modes,
+                              aperture_rays=aperture_rays)
+        report.facts(result.stats)
         meta = {"tunnel_file": info["file"], "name": info["name"]}
-        try:
-            if plan.method == "hybrid":
-                files = write_hybrid_results(folder, result, tun, tx_p, f, pol, k_rx,
-                                             info["name"])
-            else:
-                files = write_tunnel_results(folder, result, f, pol, k_rx, metadata=meta)
-        except OSError as exc:
-            raise RaypathError(f"--out {str(out)!r}: cannot write the results "
-                               f"({exc.strerror or exc})") from None
+        with report.stage("output"):
+            try:
+                if plan.method == "hybrid":
+                    files = write_hybrid_results(folder, result, tun, tx_p, f, pol, k_rx,
+                                                 info["name"])
+                else:
+                    files = write_tunnel_results(folder, result, f, pol, k_rx, metadata=meta)
+            except OSError as exc:
+                raise RaypathError(f"--out {str(out)!r}: cannot write the results "
+                                   f"({exc.strerror or exc})") from None
         report.files += [str(p) for p in files.values()]
     fields = _summary(plan, result, rxs.shape[0], report, k_rx)
     for path in files.values():
         report.say(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
     report.finish(folder, tunnel=info["name"], frequency_hz=f, polarization=pol, **fields)
+
+
+RUN_FACTS = ("plan", "timings_s", "errors")
+"""Stats keys summary.json holds at its top level (:meth:`Report.facts`)."""
 
 
 def _summary(plan, result, n_rx: int, report: Report, report_cir: int) -> dict:
@@ -195,7 +202,8 @@ def _summary(plan, result, n_rx: int, report: Report, report_cir: int) -> dict:
                                  result.modes.attenuation_db_per_m[:10].tolist(),
                              "polarization": result.modes.polarization()[:10].tolist()},
                       completeness=result.ray_paths.stats.get("completeness"),
-                      stats={k: v for k, v in st.items() if k not in ("ray_stats", "warnings")},
+                      stats={k: v for k, v in st.items() if k not in ("ray_stats", "warnings",
+                                                                     *RUN_FACTS)},
                       ray_stats={k: v for k, v in result.ray_paths.stats.items()
                                  if k != "warnings"})
         return fields
@@ -227,7 +235,7 @@ def _summary(plan, result, n_rx: int, report: Report, report_cir: int) -> dict:
         report.warn_all([shortened_note(result.num_paths)])
     fields.update(paths=result.num_paths, paths_per_receiver=counts.tolist(),
                   completeness=st.get("completeness"),
-                  stats={k: v for k, v in st.items() if k != "warnings"})
+                  stats={k: v for k, v in st.items() if k not in ("warnings", *RUN_FACTS)})
     return fields
 
 

@@ -74,6 +74,8 @@ def summary(res: ImpulseResponse, extra: dict[str, Any] | None = None,
         "pairs": pairs, "warnings": [*warnings, *res.warnings, *zero_gain_warnings(pairs)],
         "units": {"h": "1/s per W of source power", "power": "W", "time": "s"},
     })
+    out["errors"] = res.errors()
+    out.update({k: res.metadata[k] for k in ("plan", "timings_s") if k in res.metadata})
     if extra:
         out.update(extra)
     return json_compatible(out)

@@ -7,7 +7,7 @@ convolution of an impulse response with a transmitted pulse (:func:`convolve_pul
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -82,6 +82,45 @@ class ImpulseResponse:
     seconds: float
     shadow_segments: int = 0
     warnings: tuple[str, ...] = ()
+    metadata: dict = field(default_factory=dict)
+    """The run's plan and stage times (``plan``, ``timings_s``), when a solver made it."""
+
+    def errors(self) -> dict:
+        """The error estimates of this response, per (source, receiver) pair and overall.
+
+        ``monte_carlo``: the relative standard error of each pair's total power (the
+        per-order and per-bin errors are ``power_stderr_w`` and ``h_stderr``);
+        ``truncation``: the power of the last order estimated (``bounces``) over the
+        total, which the orders beyond the bounce budget carry about again (times
+        rho / (1 - rho) for a mean reflectance rho); ``bins_relative_stderr``: the largest
+        relative standard error of the total h(t) over the bins holding 90 % of the
+        power (the bins a user reads).
+        """
+        total = self.power_w.sum(axis=2)
+        rel = np.divide(self.total_stderr_w, total, out=np.zeros_like(total), where=total > 0)
+        last = self.power_w[..., -1] if self.bounces > 0 else np.zeros_like(total)
+        trunc = np.divide(last, total, out=np.zeros_like(total), where=total > 0)
+        h, e = self.h_total, self.h_total_stderr
+        bins = np.zeros(total.shape)
+        for idx in np.ndindex(total.shape):
+            order = np.argsort(h[idx])[::-1]
+            cum = np.cumsum(h[idx][order])
+            if not len(cum) or cum[-1] <= 0:
+                continue
+            top = order[:int(np.searchsorted(cum, 0.9 * cum[-1])) + 1]
+            bins[idx] = float(np.max(e[idx][top] / h[idx][top]))
+
+        def stats(a) -> dict:
+            return {"per_pair": a.tolist(), "max": float(a.max(initial=0.0)),
+                    "median": float(np.median(a)) if a.size else 0.0}
+
+        return {"monte_carlo": {**stats(rel), "meaning": "standard error / total power",
+                                "paths": self.paths},
+                "truncation": {**stats(trunc), "last_order": self.bounces,
+                               "meaning": "power of the last order over the total"},
+                "bins_relative_stderr": {**stats(bins),
+                                         "meaning": "largest stderr / h over the bins "
+                                                    "holding 90 % of the power"}}
 
     @property
     def bounces(self) -> int:

@@ -11,12 +11,14 @@ receivers or from the emitters; order 0 (line of sight) is exact.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, Sequence
 
 from raypath.physics.optics import LambertianSource, Receiver
 from raypath.simulator.optical.montecarlo import impulse_response
 from raypath.simulator.optical.response import ImpulseResponse
+from raypath.simulator.plan import Stages, build_structures, plan_optical
 from raypath.simulator.optical.setup import (Method, OpticalError, OpticalProgress, make_grid,
                                              parse_receiver, parse_source, prepare,
                                              scene_devices)
@@ -89,6 +91,10 @@ class OpticalSolver:
         progress : callable, optional
             ``progress(fraction done, relative standard error of the total power)``.
         """
+        stages = Stages()
+        with stages("plan"):
+            plan = plan_optical(self.method, int(self.bounces))
+        build_structures(scene, plan, stages)
         own_sources, own_receivers = scene_devices(scene)
         sources = own_sources if transmitters is None else [
             _device(d, k, parse_source) for k, d in enumerate(transmitters)]
@@ -97,9 +103,14 @@ class OpticalSolver:
         opt = prepare(scene, sources, detectors, default_reflectance=self.default_reflectance)
         grid = make_grid(scene, sources, detectors, self.bin_width_s, int(self.bounces),
                          self.t_max_s, n_pairs=opt.n_pairs)
-        return impulse_response(opt, self.method, int(self.paths), int(self.bounces), grid,
-                                seed=self.seed, russian_roulette=self.russian_roulette,
-                                progress=progress, budget_s=self.budget_s)
+        with stages("geometric_and_physical"):
+            response = impulse_response(opt, self.method, int(self.paths), int(self.bounces),
+                                        grid, seed=self.seed,
+                                        russian_roulette=self.russian_roulette,
+                                        progress=progress, budget_s=self.budget_s)
+        return dataclasses.replace(response, metadata={"plan": plan.as_dict(),
+                                                       "timings_s": stages.as_dict(),
+                                                       "errors": response.errors()})
 
 
 def _device(spec: Any, index: int, parse):

@@ -24,6 +24,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import numpy.typing as npt
 
+from raypath.simulator.paths.accuracy import summary, truncation_ratio
+from raypath.simulator.plan import Stages, plan_tunnel_run
 from raypath.simulator.tunnel.hybrid import HybridTunnelSolver, default_transition_m
 from raypath.simulator.tunnel.images import ImageTunnelSolver, image_method_applies
 from raypath.simulator.tunnel.rays import TunnelInputError
@@ -80,6 +82,45 @@ class TunnelPlan:
             return rays
         return HybridTunnelSolver(rays, transition_m=self.transition_m, n_modes=n_modes,
                                   aperture_rays=aperture_rays)
+
+    def run(self, tunnel: Tunnel, tx: npt.ArrayLike, receivers: npt.ArrayLike,
+            frequency_hz: float, *, progress=None, **solver_options):
+        """Run this plan's solver (:meth:`solver`, ``solver_options`` passed on) and
+        record in the result's ``stats`` the plan
+        (:func:`raypath.simulator.plan.plan_tunnel_run`: ``stats["plan"]``), the stage
+        times (``stats["timings_s"]``) and the error estimates (:func:`tunnel_errors`:
+        ``stats["errors"]``)."""
+        stages = Stages()
+        with stages("plan"):
+            record = plan_tunnel_run(self)
+            solver = self.solver(**solver_options)
+        with stages("geometric_and_physical"):
+            result = solver(tunnel, tx, receivers, frequency_hz=frequency_hz, progress=progress)
+        result.stats.update(plan=record.as_dict(), timings_s=stages.as_dict(),
+                            errors=tunnel_errors(result, frequency_hz, self.max_reflections))
+        return result
+
+
+def tunnel_errors(result, frequency_hz: float, max_reflections: int) -> dict:
+    """The error estimates of a tunnel result: ``truncation`` (per receiver, the power of
+    the paths of the last order allowed over the total, V polarisation), ``completeness``
+    of a launch (Chapman's estimate, 1 for the exact image method), and for hybrid runs
+    the ``aperture_error`` of the ray-to-mode projection and the rays-modes continuity
+    difference [dB]."""
+    paths = getattr(result, "ray_paths", result)
+    n_rx = len(paths.receivers)
+    power = np.abs(paths.coefficients(frequency_hz, "V")) ** 2 if paths.num_paths else \
+        np.zeros(0)
+    trunc = truncation_ratio(power, np.asarray(paths.num_interactions), np.asarray(paths.rx),
+                             n_rx, max_reflections)
+    out = {"truncation": {"per_receiver": trunc.tolist(), **summary(trunc),
+                          "last_order": int(max_reflections),
+                          "meaning": "power of the last order over the total"},
+           "completeness": paths.stats.get("completeness", 1.0)}
+    if paths is not result:
+        out["aperture_error"] = result.stats.get("aperture_error")
+        out["continuity_db"] = result.continuity.get("window_difference_db_V")
+    return out
 
 
 @dataclass(frozen=True)
