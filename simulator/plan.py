@@ -61,6 +61,9 @@ GRAPH_TRACE_RATIO = 0.05
 depths 3 and 4)."""
 BEAM_SECONDS_PER_PAIR = 1.5e-7
 """Beam-pruned geometric stage [s] per (candidate, receiver) pair (traces over 0.5 s)."""
+GRAPH_MARGIN = 2.0
+"""The graph is built only when it saves this many times its estimated build (the
+build per pair varies 4x between scenes)."""
 GRAPH_MAX_BUILD_S = 600.0
 """The planner never builds a graph estimated to take longer [s]: build it once with
 ``raypath visibility`` and it is used from the cache."""
@@ -105,6 +108,10 @@ class Plan:
         if structure not in STRUCTURES:
             raise KeyError(f"unknown structure {structure!r}")
         return structure in self.structures
+
+    def skipped_dict(self) -> dict[str, str]:
+        """``{structure: reason}`` of the structures left out."""
+        return dict(self.skipped)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: what result metadata and summary.json hold."""
@@ -196,7 +203,7 @@ def graph_pays(scene, orders: tuple[int, int, int, int], n_transmitters: int,
     graph_s = GRAPH_FIXED_S_PER_FACE * n_faces + GRAPH_TRACE_RATIO * beam_s
     saving_s = (beam_s - graph_s) * n_transmitters
     out.update(beam_trace_s=beam_s, graph_trace_s=graph_s, graph_saving_s=saving_s)
-    return saving_s > build_s, out
+    return saving_s > GRAPH_MARGIN * build_s, out
 
 
 def plan_paths(scene, solver, *, kind: str = "paths", n_transmitters: int = 1,

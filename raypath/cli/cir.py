@@ -140,11 +140,14 @@ def cir(
                 "pruning_used": geometry.stats.get("pruning"), "pulse": pulse, "window": window, "oversampling": oversampling,
                 "frequency_flat": frequency_flat, "antenna": ant.describe(),
                 "warnings": ch.warnings}
+        report.facts(ch.metadata)
+        output = report.stage("output")
         try:
             title = (f"{loaded.name}: {tx_label[0]} -> {len(labels)} receiver(s), "
                      f"{figures.band_text(freqs[0], freqs[-1])}, "
                      f"{figures.orders_text(solver.settings())}, {ant.label()} antennas")
-            files = write_cir(ch, t_s, r, folder, meta, title=title, labels=labels)
+            with output:
+                files = write_cir(ch, t_s, r, folder, meta, title=title, labels=labels)
         except OSError as exc:
             raise RaypathError(f"--out {str(out)!r}: cannot write ({exc.strerror or exc})") \
                 from None

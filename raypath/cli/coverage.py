@@ -107,7 +107,9 @@ def coverage(
                                 diffraction_model=diffraction_model, budget_s=budget)
         with progress_bar(f"coverage of {loaded.name}") as bar:
             cmap = solver(loaded, txs, grid, f, progress=lambda x: bar("solving", x))
-        files = write_coverage(cmap, folder, loaded, transmitter_names=names)
+        report.facts(cmap.metadata)
+        with report.stage("output"):
+            files = write_coverage(cmap, folder, loaded, transmitter_names=names)
         report.files += [str(p) for p in files.values() if p.name != "summary.json"]
     s = summary(cmap)
     report.warn_all(s.pop("warnings"))

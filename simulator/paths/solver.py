@@ -243,6 +243,7 @@ class PathSolver:
                             rx, diffracted.faces, diffracted.types, stats,
                             self.diffraction_lit_region))
             result = assemble(tx, rx, out, self.max_depth, stats)
+        stats["max_depth"] = self.max_depth
         stats["plan"] = plan.as_dict()
         stats["timings_s"] = stages.as_dict()
         return result

@@ -43,6 +43,7 @@ References
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -55,6 +56,7 @@ from raypath.physics.materials import SPEED_OF_LIGHT
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.io import wideband_io
 from raypath.simulator.io.files import json_bytes, json_compatible, write_atomic
+from raypath.simulator.paths.accuracy import material_validity, summary, truncation_ratio
 from raypath.simulator.paths.field import (PathKinematics, SurfaceModel, check_frequencies,
                                            path_response)
 from raypath.simulator.paths.geometry import PathGeometry
@@ -107,6 +109,10 @@ class WidebandChannel:
     transmitters: FloatArray
     receivers: FloatArray
     warnings: list[str] = field(default_factory=list)
+    metadata: dict = field(default_factory=dict)
+    """The plan (``plan``: the trace's, with the wideband stage), the stage times
+    (``timings_s``) and the error estimates (``errors``: order truncation per receiver
+    at the centre frequency, materials outside their validity ranges)."""
 
     @property
     def num_receivers(self) -> int:
@@ -217,9 +223,11 @@ def channel(scene, geometry: PathGeometry, frequency_hz: npt.ArrayLike, *,
                              kinematics=kin, **extra)
 
     H = np.zeros((n_rx, len(f)), np.complex128)
+    t0 = time.perf_counter()
     if p == 0:
         return WidebandChannel(f, H, fc, g.rx.copy(), tau, np.zeros(0, np.complex128),
-                               bool(frequency_flat), g.transmitters, g.receivers, [])
+                               bool(frequency_flat), g.transmitters, g.receivers, [],
+                               _metadata(scene, g, f, np.zeros(0), time.perf_counter() - t0))
     centre = response([fc])
     a_c = centre.a[:, 0]
     warnings = set(centre.warnings)
@@ -240,7 +248,31 @@ def channel(scene, geometry: PathGeometry, frequency_hz: npt.ArrayLike, *,
         terms = a[order] * np.exp(-2j * np.pi * tau[order][:, None] * fk[None, :])
         H[owners, s:s + step] = np.add.reduceat(terms, starts, axis=0)
     return WidebandChannel(f, H, fc, g.rx.copy(), tau, a_c, bool(frequency_flat),
-                           g.transmitters, g.receivers, sorted(warnings))
+                           g.transmitters, g.receivers, sorted(warnings),
+                           _metadata(scene, g, f, np.abs(a_c) ** 2, time.perf_counter() - t0))
+
+
+def _metadata(scene, g: PathGeometry, f: FloatArray, power: FloatArray, seconds: float) -> dict:
+    """Plan, stage times and errors of a channel (see :class:`WidebandChannel`)."""
+    plan = dict(g.stats.get("plan") or {})
+    if plan:
+        used = [u for u in plan["used"] if u != "wideband_stage"]
+        skipped = dict(plan["skipped"])
+        if len(f) > 1:
+            used.append("wideband_stage")
+            skipped.pop("wideband_stage", None)
+        plan.update(kind="wideband", used=used, skipped=skipped)
+    timings = {**g.stats.get("timings_s", {}), "physical": round(seconds, 6)}
+    depth = int(g.num_interactions.max(initial=0)) if g.num_paths else 0
+    last = int(g.stats.get("max_depth", depth))
+    trunc = truncation_ratio(power, g.num_interactions, g.rx, len(g.receivers), last) \
+        if last > 0 else np.zeros(len(g.receivers))
+    errors = {"truncation": {"per_receiver": trunc.tolist(), **summary(trunc),
+                             "last_order": last,
+                             "meaning": "power of the last order over the total, at the "
+                                        "centre frequency"},
+              "materials_outside_validity": material_validity(scene, f)}
+    return {"plan": plan, "timings_s": timings, "errors": errors}
 
 
 def pulse_spectrum(pulse: Pulse, frequency_hz: npt.ArrayLike, rolloff: float = 0.25
