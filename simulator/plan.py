@@ -217,7 +217,7 @@ def plan_paths(scene, solver, *, kind: str = "paths", n_transmitters: int = 1,
     solver : PathSolver
         Its orders, mechanisms and pruning (``pruning`` overrides the last: the
         coverage solver keeps its own).
-    kind : {"paths", "coverage", "wideband"}
+    kind : {"paths", "coverage", "wideband", "radar"}
     n_transmitters, n_receivers : int
         What the request traces (the graph's cost model weighs them).
     n_frequencies : int

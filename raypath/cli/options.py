@@ -68,9 +68,10 @@ DiffractionModel = Annotated[str, typer.Option(
          "sionna (Sionna RT's combination).")]
 Pruning = Annotated[str, typer.Option(
     "--pruning", metavar="|".join(PRUNING_CHOICES),
-    help="Candidate generator: auto (the visibility graph when cached, else beam pruning "
-         "with the transmitter's exact visibility at the root for large scenes), none "
-         "(brute force), beam, graph. Every choice gives the same paths.")]
+    help="Candidate generator: auto (the planner's choice: the visibility graph where its "
+         "cost model says it pays, cached or built, else beam pruning, with the "
+         "transmitter's exact visibility at the root for large scenes), none (brute "
+         "force), beam, graph. Every choice gives the same paths.")]
 SurfaceModel = Annotated[str, typer.Option(
     "--surface-model", metavar="|".join(SURFACE_CHOICES),
     help="Wall coefficients: sionna_slab (Sionna RT's single slab) or multilayer (the exact "

@@ -147,22 +147,24 @@ def radar(
         for stem, sc in scenes:
             with progress_bar(f"radar in {sc.name} ({stem})") as bar:
                 scans[stem] = rd.acquire(sc, config, positions, progress=bar)
+        report.facts(scans["bscan"].metadata)
         files = []
         setting = (f"{figures.band_text(freqs[0], freqs[-1])}, "
                    f"{figures.orders_text(solver.settings())}, {ant.label()} antenna")
-        try:
-            for stem, scan in scans.items():
-                files += write_bscan(scan, folder, stem, f"B-scan of {loaded.name} ({stem}): "
-                                                         f"{setting}", max_delay).values()
-            if moved:
-                diff = rd.subtract(scans["moved"], scans["bscan"])
-                files += write_bscan(diff, folder, "difference",
-                                     f"{loaded.name}: {moved[0]} moved by "
-                                     f"({', '.join(f'{c:g}' for c in moved[1])}) m, "
-                                     f"background subtracted", max_delay).values()
-        except OSError as exc:
-            raise RaypathError(f"--out {str(out)!r}: cannot write ({exc.strerror or exc})") \
-                from None
+        with report.stage("output"):
+            try:
+                for stem, scan in scans.items():
+                    files += write_bscan(scan, folder, stem, f"B-scan of {loaded.name} ({stem}): "
+                                                             f"{setting}", max_delay).values()
+                if moved:
+                    diff = rd.subtract(scans["moved"], scans["bscan"])
+                    files += write_bscan(diff, folder, "difference",
+                                         f"{loaded.name}: {moved[0]} moved by "
+                                         f"({', '.join(f'{c:g}' for c in moved[1])}) m, "
+                                         f"background subtracted", max_delay).values()
+            except OSError as exc:
+                raise RaypathError(f"--out {str(out)!r}: cannot write ({exc.strerror or exc})") \
+                    from None
         report.files += [str(p) for p in files]
     report.warn_all(scans["bscan"].metadata["warnings"])
     if int(scans["bscan"].num_paths.max()) == 0:

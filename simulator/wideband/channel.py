@@ -261,7 +261,8 @@ def _metadata(scene, g: PathGeometry, f: FloatArray, power: FloatArray, seconds:
         if len(f) > 1:
             used.append("wideband_stage")
             skipped.pop("wideband_stage", None)
-        plan.update(kind="wideband", used=used, skipped=skipped)
+        plan.update(kind="radar" if plan.get("kind") == "radar" else "wideband", used=used,
+                    skipped=skipped)
     timings = {**g.stats.get("timings_s", {}), "physical": round(seconds, 6)}
     depth = int(g.num_interactions.max(initial=0)) if g.num_paths else 0
     last = int(g.stats.get("max_depth", depth))

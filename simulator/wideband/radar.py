@@ -52,7 +52,9 @@ from raypath.physics.antennas import Antenna
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.io import wideband_io
 from raypath.simulator.io.files import json_bytes, json_compatible, write_atomic
+from raypath.simulator.paths.accuracy import summary
 from raypath.simulator.paths.solver import PathSolver
+from raypath.simulator.plan import Stages
 from raypath.simulator.scene.devices import Receivers, Transmitter
 from raypath.simulator.wideband import channel as wideband
 
@@ -221,10 +223,13 @@ def acquire(scene, radar: Radar, positions: npt.ArrayLike,
     diffraction_model = (getattr(radar.solver, "diffraction_model", None)
                          if getattr(radar.solver, "max_num_diffractions", 0) else None)
     rs, hs, counts, warnings = [], [], [], set()
+    stages, truncation = Stages(), []
+    with stages("plan"):
+        plan = radar.solver.plan(scene, 1, n_frequencies=len(f), kind="radar")
     t = None
     for k, p in enumerate(pos):
         tx, rx = radar.antennas(p, direction)
-        geometry = radar.solver.trace(scene, tx, rx[None, :])
+        geometry = radar.solver.trace(scene, tx, rx[None, :], plan=plan)
         ch = wideband.channel(scene, geometry, f,
                               transmitter=Transmitter(tuple(tx), orientation, radar.antenna),
                               receivers=Receivers(rx[None, :], orientation, radar.antenna),
@@ -232,6 +237,9 @@ def acquire(scene, radar: Radar, positions: npt.ArrayLike,
                               diffraction_model=diffraction_model)
         t, r = wideband.impulse_response(ch, radar.pulse, window_name=radar.window_name,
                                          oversampling=radar.oversampling)
+        for name, seconds in ch.metadata["timings_s"].items():
+            stages.add(name, seconds)
+        truncation.append(ch.metadata["errors"]["truncation"]["max"])
         rs.append(r[0])
         hs.append(ch.H[0])
         counts.append(geometry.num_paths)
@@ -246,7 +254,13 @@ def acquire(scene, radar: Radar, positions: npt.ArrayLike,
             "pulse": radar.pulse if isinstance(radar.pulse, str) else "samples",
             "window": radar.window_name, "oversampling": radar.oversampling,
             "band_hz": [float(f[0]), float(f[-1])], "points": len(f),
-            "warnings": sorted(warnings)}
+            "warnings": sorted(warnings),
+            "plan": ch.metadata["plan"], "timings_s": stages.as_dict(),
+            "errors": {"truncation": {"per_position": truncation, **summary(truncation),
+                                      "meaning": "power of the last order over the total "
+                                                 "(centre frequency), per position"},
+                       "materials_outside_validity": ch.metadata["errors"][
+                           "materials_outside_validity"]}}
     return BScan(pos, track, t, np.array(rs), f, np.array(hs), np.array(counts, np.int64), meta)
 
 
