@@ -7,12 +7,12 @@ BIN := $(VENV)/bin
 LLVM19 := /usr/lib/x86_64-linux-gnu/libLLVM.so.19.1
 export DRJIT_LIBLLVM_PATH ?= $(LLVM19)
 
-.PHONY: demo test test-slow validate clean-venv
+.PHONY: demo test test-slow validate validate-quick docs clean-venv
 
 $(BIN)/.installed: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[api,dev,validation,distributed]'
+	$(BIN)/python -m pip install --quiet -e '.[api,dev,validation,distributed,docs]'
 	@if [ ! -e $(LLVM19) ] || ! command -v chromedriver >/dev/null; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 	    (apt-get update -qq && apt-get install -y -qq libllvm19 chromium chromium-driver) >/dev/null \
@@ -34,7 +34,14 @@ test-slow: $(BIN)/.installed
 	$(BIN)/python -m pytest -q -m slow
 
 validate: $(BIN)/.installed
-	$(BIN)/python validation/raycast_throughput.py
+	$(BIN)/python validation/report.py
+
+validate-quick: $(BIN)/.installed
+	$(BIN)/python validation/report.py --quick --out build/validation-quick
+
+docs: $(BIN)/.installed
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir build/site
+	@echo "reference: build/site/index.html"
 
 clean-venv:
 	rm -rf $(VENV)

@@ -60,7 +60,7 @@ FREQUENCY = 3.5e9
 DEPTH = 3
 
 
-def sionna_map(name, setup, samples, depth=DEPTH, diffraction=False, lit_region=True):
+def sionna_map(name, setup, samples, depth=DEPTH, diffraction=False, lit_region=True, seed=1):
     import mitsuba as mi
 
     if mi.variant() is None:
@@ -82,7 +82,7 @@ def sionna_map(name, setup, samples, depth=DEPTH, diffraction=False, lit_region=
     out = {}
     for n in samples:
         t0 = time.perf_counter()
-        rm = solver(scene, samples_per_tx=int(n), seed=1, **kwargs)
+        rm = solver(scene, samples_per_tx=int(n), seed=seed, **kwargs)
         gain = np.array(rm.path_gain)[0]
         out[n] = (gain, time.perf_counter() - t0)
         centers = np.array(rm.cell_centers)
