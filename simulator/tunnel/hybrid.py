@@ -213,6 +213,8 @@ class HybridTunnelSolver:
         :data:`DEFAULT_APERTURE_RAYS`); the two half-launches' difference is reported
         as ``stats["aperture_error"]``.
 
+    Notes
+    -----
     A transition at the junction of two sections projects the ray field on the modes of
     the section that begins there: a straight rectangular stretch before a bend is
     exact by the image method, and its field at the bend's entrance excites the bend's

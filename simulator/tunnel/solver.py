@@ -172,6 +172,8 @@ class TunnelSolver:
         Warn (``stats["warnings"]``) when a receiver's estimated completeness
         (:func:`launch_completeness`) is below this (default 0.99).
 
+    Notes
+    -----
     The launch is made of two independent halves of ``rays`` (the second a shifted
     Hammersley set), whose paths are merged; the run's ``stats`` carry
     ``completeness_per_receiver``, ``completeness`` (its minimum), ``rays_rule`` (the ``Omega L^2 / A`` estimate of the rays that the
