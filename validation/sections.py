@@ -530,6 +530,92 @@ def stiff(p: dict, figures: Path) -> dict:
                        f"clear error" if ok else "a case gave neither"}
 
 
+# ------------------------------------------------------------------ more accuracy knobs
+def knobs(p: dict, figures: Path) -> dict:
+    """Error against run time of three knobs: launched rays (tunnel launcher against the
+    exact image method), tessellation (first-bounce quadrature level against a finer
+    one) and the reflection order (a closed room: the truncation estimate against the
+    change to the next order)."""
+    import raypath
+    from raypath.simulator.optical.quadrature import first_bounce_quadrature
+    from raypath.simulator.optical.setup import make_grid, prepare, scene_devices
+    from raypath.simulator.tunnel.images import ImageTunnelSolver
+    from raypath.simulator.tunnel.solver import TunnelSolver
+    from raypath.visibility.tunnel_geometry import (RectangularProfile, StraightSection,
+                                                    build_tunnel)
+    from references.tunnel_modes import ROCK
+
+    rows, curves, ok = [], {}, True
+    # launched rays
+    tun = build_tunnel(RectangularProfile(4.0, 3.0), [StraightSection(300.0)],
+                       {"walls": ROCK, "floor": ROCK, "ceiling": ROCK})
+    tx = np.array([5.0, 0.1, 1.59])
+    x = np.linspace(40.0, 200.0, 5)
+    rx = np.stack([x, np.full_like(x, -0.1), np.full_like(x, 1.455)], axis=1)
+    k = p["tunnel_order"]
+    exact = 10 * np.log10(ImageTunnelSolver(k)(tun, tx, rx).received_gain(9e8, "V"))
+    pts = []
+    for n in p["rays"]:
+        seconds, res = timed(lambda: TunnelSolver(max_reflections=k, rays=n,
+                                                  cone_half_angle_deg=30)(tun, tx, rx))
+        err = float(np.max(np.abs(10 * np.log10(res.received_gain(9e8, "V")) - exact)))
+        rows.append({"knob": "tunnel launched rays", "setting": f"{n:,} rays",
+                     "time [s]": seconds, "error": err, "unit": "dB vs exact images",
+                     "estimate": res.stats["completeness"], "estimate is": "completeness"})
+        pts.append((seconds, err))
+    curves["tunnel: launched rays"] = pts
+    ok &= pts[-1][1] <= pts[0][1] + 1e-9
+    # tessellation of the first-bounce quadrature
+    scene = raypath.load_scene("barry1993_a")
+    sources, receivers = scene_devices(scene)
+    opt = prepare(scene, sources, receivers)
+    grid = make_grid(scene, sources, receivers, 0.2e-9, 1)
+    ref = float(first_bounce_quadrature(opt, grid, level=p["levels"][-1] * 2)[0][0, 0])
+    pts = []
+    for level in p["levels"]:
+        seconds, (q, _) = timed(lambda: first_bounce_quadrature(opt, grid, level=level))
+        err = abs(float(q[0, 0]) / ref - 1)
+        rows.append({"knob": "optical quadrature tessellation", "setting": f"level {level}",
+                     "time [s]": seconds, "error": err,
+                     "unit": f"rel. vs level {p['levels'][-1] * 2}"})
+        pts.append((seconds, err))
+    curves["optics: quadrature tessellation"] = pts
+    ok &= pts[-1][1] < pts[0][1]
+    # reflection order in a closed room
+    from references.scene_builders import box, scene_of
+
+    room = scene_of(box([0, 0, 0], [6, 5, 3], inward=True), name="room")
+    rxs = np.array([[4.5, 3.7, 1.2], [2.0, 4.0, 1.0], [5.0, 1.0, 2.0]])
+    raypath.PathSolver(max_num_reflections=1)(room, [1.0, 1.5, 2.0], rxs, 3.5e9)   # warm-up
+    pts, totals = [], []
+    for order in p["orders"]:
+        seconds, ps = timed(lambda: raypath.PathSolver(max_num_reflections=order)(
+            room, [1.0, 1.5, 2.0], rxs, 3.5e9))
+        power = np.bincount(ps.rx, weights=np.abs(ps.a) ** 2, minlength=len(rxs))
+        totals.append((order, seconds, power, ps.metadata["errors"]["truncation"]["max"]))
+    for (o, t, pw, est), (_, _, pw_next, _) in zip(totals, totals[1:]):
+        change = float(np.max(np.abs(10 * np.log10(pw_next / pw))))
+        rows.append({"knob": "reflection order (closed room)", "setting": f"order {o}",
+                     "time [s]": t, "error": change, "unit": "dB change to order + 1",
+                     "estimate": est, "estimate is": "truncation (last order / total)"})
+        pts.append((t, change))
+    curves["radio: reflection order"] = pts
+    ok &= all(b < a for (_, a), (_, b) in zip(pts, pts[1:]))
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for ax, (label, pts) in zip(axes, curves.items()):
+        ax.loglog(*zip(*[(t, max(e, 1e-12)) for t, e in pts]), "s-")
+        ax.set_title(label)
+        ax.set_xlabel("run time [s]")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("error")
+    return {"rows": rows, "verdict": ok, "figures": [savefig(fig, figures, "knobs.png")],
+            "columns": ["knob", "setting", "time [s]", "error", "unit", "estimate",
+                        "estimate is"],
+            "summary": "each knob's error falls as its cost rises; the run-time estimates "
+                       "(completeness, truncation) follow the measured errors"}
+
+
 SECTIONS: list[Section] = [
     Section("paths_sionna", "Deterministic paths vs Sionna RT",
             "path sets, delays, gains and phases per path (LOS, reflections, with and without "
@@ -588,6 +674,14 @@ SECTIONS: list[Section] = [
             "error falls with K, under 0.1 dB at the largest K", tunnel_orders,
             {"receivers": 10, "orders": [10, 20, 40, 60], "reference": 100},
             {"receivers": 40, "orders": [10, 20, 30, 40, 50, 60, 80], "reference": 120}),
+    Section("knobs", "Accuracy knobs: error against run time",
+            "launched rays (tunnels), tessellation (optical quadrature), reflection order "
+            "(closed room)", "the exact image method; a finer tessellation; the next order",
+            "each error falls as the knob's cost rises", knobs,
+            {"tunnel_order": 8, "rays": [5_000, 20_000, 80_000], "levels": [8, 16, 32],
+             "orders": [1, 2, 3, 4]},
+            {"tunnel_order": 10, "rays": [5_000, 20_000, 80_000, 320_000],
+             "levels": [8, 16, 32, 64, 128], "orders": [1, 2, 3, 4, 5, 6]}),
     Section("optics_barry", "Optical impulse responses: Barry et al. 1993",
             "first-bounce power of the Monte-Carlo estimator and its standard error against "
             "run time", "deterministic first-bounce quadrature on the tessellated room",
