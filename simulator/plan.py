@@ -53,14 +53,17 @@ GRAPH_SECONDS_PER_PAIR = 1.1e-3
 (median of five scenes, 3.6e-4 to 1.6e-3; validation/graph_break_even.py)."""
 GRAPH_PAIRS_PER_NODE2 = 0.22
 """Node pairs left by the side rules over (faces + wedges)^2 (0.11-0.23 measured)."""
-GRAPH_FIXED_S_PER_FACE = 2.2e-3
-"""Fixed cost of a graph-pruned trace [s] per face (the transmitter's exact visibility
-at the root), whatever the depth: why the graph loses at depths 1 and 2."""
+GRAPH_FIXED_S_PER_FACE = 2.0e-3
+"""Fixed cost of a graph-pruned trace over a beam-pruned one [s] per face (the
+transmitter's exact visibility at the root), whatever the depth: why the graph loses
+at depths 1 and 2 (a graph trace at depth 1 takes 2.1 ms per face, a beam trace
+0.13 ms per face plus 4 ms)."""
 GRAPH_TRACE_RATIO = 0.05
-"""Beam-pruned trace time left by graph pruning, beyond the fixed cost (0.03-0.1 at
-depths 3 and 4)."""
-BEAM_SECONDS_PER_PAIR = 1.5e-7
-"""Beam-pruned geometric stage [s] per (candidate, receiver) pair (traces over 0.5 s)."""
+"""Candidates left by graph pruning over those of beam pruning (0.04-0.09 at depths 3
+and 4); each costs the same per receiver."""
+BEAM_SECONDS_PER_PAIR = 1.74e-7
+"""Beam-pruned geometric stage [s] per (candidate, receiver) pair (least squares over
+the 19 timed rows of validation/graph_break_even.py, relative weights)."""
 GRAPH_MARGIN = 2.0
 """The graph is built only when it saves this many times its estimated build (the
 build per pair varies 4x between scenes)."""

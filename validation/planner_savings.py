@@ -2,7 +2,8 @@
 
 For each shipped radio scene and a typical request (its own transmitter, 50 receivers
 on a 1.5 m plane inside its bounds, reflections to depth 2 and 3), a cold run (scene
-loaded afresh, no structure built) is timed three ways in one process:
+loaded afresh, no structure built; the fastest of three) is timed three ways in one
+process:
 
 - ``planned``: the planner's run (``PathSolver(pruning="auto")``): only the
   structures it asks for, and the pruning its graph cost model picks;
@@ -60,6 +61,12 @@ def timed(fn):
     return time.perf_counter() - t0, out
 
 
+def best_of(fn, repeats: int = 3):
+    """The fastest of ``repeats`` cold runs (each loads the scene afresh)."""
+    runs = [timed(fn) for _ in range(repeats)]
+    return min(t for t, _ in runs), runs[-1][1]
+
+
 def radio_rows(raypath, cache_dir: str):
     from raypath.simulator.io.visibility_cache import cached_graph
     from raypath.simulator.paths.solver import graph_path_solver
@@ -92,9 +99,9 @@ def radio_rows(raypath, cache_dir: str):
                     os.environ["RAYPATH_CACHE_DIR"] = cache_dir
 
             planned()                                      # warm numba kernels
-            t_plan, p = timed(planned)
-            t_old, q = timed(always_wedges)
-            t_all, r = timed(everything)
+            t_plan, p = best_of(planned)
+            t_old, q = best_of(always_wedges)
+            t_all, r = best_of(everything)
             assert p.num_paths == q.num_paths == r.num_paths, (name, depth)
             rows.append({"scene": name, "depth": depth, "paths": int(p.num_paths),
                          "pruning": p.metadata["plan"]["settings"]["pruning"],
@@ -123,8 +130,8 @@ def optical_rows(raypath):
             return raypath.OpticalSolver(paths=20_000, bounces=3, seed=1)(s)
 
         planned()
-        t_plan, _ = timed(planned)
-        t_old, _ = timed(with_radio)
+        t_plan, _ = best_of(planned)
+        t_old, _ = best_of(with_radio)
         rows.append({"scene": name, "planned_s": t_plan, "with_radio_structures_s": t_old})
         print(f"| {name} | {t_plan:.3f} | {t_old:.3f} ({t_old / t_plan:.2f}x) |", flush=True)
     return rows
