@@ -9,6 +9,8 @@ that can only be checked once the scene is loaded.
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import re
@@ -365,6 +367,7 @@ def run_optical_ir(request: dict[str, Any], out_dir: Path, progress) -> dict[str
                                                  parse_receiver, parse_source, prepare,
                                                  scene_devices)
     from raypath.simulator.optical.montecarlo import impulse_response
+    from raypath.simulator.plan import plan_optical
 
     t0 = time.perf_counter()
     try:
@@ -381,9 +384,13 @@ def run_optical_ir(request: dict[str, Any], out_dir: Path, progress) -> dict[str
     except OpticalError as exc:
         raise JobInputError(str(exc)) from None
     t1 = time.perf_counter()
+    plan = plan_optical(request["method"], request["bounces"])
     res = impulse_response(opt, request["method"], request["paths"], request["bounces"], grid,
                            seed=request["seed"], progress=lambda f, _err: progress(0.95 * f))
     t2 = time.perf_counter()
+    res = dataclasses.replace(res, metadata={
+        "plan": plan.as_dict(),
+        "timings_s": {"load": round(t1 - t0, 6), "geometric_and_physical": round(t2 - t1, 6)}})
     write_atomic(out_dir / "result.npz", h_npz_bytes(res))
     write_atomic(out_dir / "result.png", plot_png_bytes(res, scene=scene.name))
     write_atomic(out_dir / "result.json",
