@@ -10,7 +10,6 @@ that can only be checked once the scene is loaded.
 from __future__ import annotations
 
 import dataclasses
-
 import json
 import math
 import re
