@@ -274,9 +274,16 @@ def plan_paths(scene, solver, *, kind: str = "paths", n_transmitters: int = 1,
             used_pruning = "graph"
             reasons.append(f"pruning auto: the visibility graph pays ({how})")
         else:
-            used_pruning = "visible" if len(scene.faces) > VISIBLE_ROOT_FACES else "beam"
+            # the transmitter's exact visibility at the root costs about as much as the
+            # graph's fixed cost per face: on large scenes it pays from depth 2 (it
+            # prunes whole subtrees), never at depth 1 (etoile: 60 s against 4 s)
+            used_pruning = ("visible" if len(scene.faces) > VISIBLE_ROOT_FACES
+                            and solver.max_depth >= 2 else "beam")
             reasons.append(f"pruning auto: {used_pruning}; the visibility graph does not "
                            f"pay ({how})")
+            if len(scene.faces) > VISIBLE_ROOT_FACES and used_pruning == "beam":
+                skip["visible_roots"] = "depth 1: the root's exact visibility costs more " \
+                    "than the faces it removes"
             skip["visibility_graph"] = f"does not pay for this request ({how})"
     else:
         used_pruning = pruning

@@ -240,3 +240,17 @@ def test_cli_summary_holds_plan_stage_times_and_errors(tmp_path):
                                          "output"}
     assert "wedges" in summary["plan"]["skipped"]
     assert len(summary["errors"]["truncation"]["per_receiver"]) >= 1
+
+
+def test_large_scene_prunes_roots_only_from_depth_two(cache):
+    """The transmitter's exact root visibility pays on large scenes from depth 2, never at
+    depth 1 (on etoile it took 60 s where beam pruning takes 4 s)."""
+    from references.visibility_scenes import random_triangles
+
+    scene = random_triangles(n=600)
+    assert len(scene.faces) > 500
+    one = plan_paths(scene, raypath.PathSolver(max_num_reflections=1, pruning="auto"))
+    two = plan_paths(scene, raypath.PathSolver(max_num_reflections=2, pruning="auto"))
+    assert one.settings["pruning"] == "beam" and "depth 1" in one.skipped_dict()["visible_roots"]
+    assert two.settings["pruning"] == "visible" and two.uses("visible_roots")
+    assert "over 600 s" in two.skipped_dict()["visibility_graph"]

@@ -171,18 +171,19 @@ def plan_tunnel(tunnel: Tunnel, tx: npt.ArrayLike, receivers: npt.ArrayLike,
     s_tx = tunnel.locate(tx[None, :])["s"][0]
     dist = tunnel.locate(rxs)["s"] - s_tx
     beyond = int(np.sum(dist > s_t))
+    origin = "D^2 / lambda" if transition_m is None else "as given"
     if method == "auto":
         if flat:
             method, reason = "image", why_flat
         elif beyond:
             method = "hybrid"
             reason = (f"curved walls ({why_flat}); {beyond} receivers lie beyond the "
-                      f"transition {s_t:.1f} m (D^2 / lambda), where rays on curved walls "
+                      f"transition {s_t:.1f} m ({origin}), where rays on curved walls "
                       f"fail: rays up to it, modes beyond")
         else:
             method = "rays"
             reason = (f"curved walls ({why_flat}); every receiver lies within the "
-                      f"transition {s_t:.1f} m (D^2 / lambda), where rays are right")
+                      f"transition {s_t:.1f} m ({origin}), where rays are right")
     elif method == "image" and not flat:
         raise TunnelInputError(f"--method image: the image method does not apply ({why_flat})")
     else:
