@@ -768,10 +768,6 @@ def _valid_sides(geometry, wedges, poly, prims, pattern, tol, lit_region):
     return ok
 
 
-GRAZING_SAMPLES = (0.1, 0.3, 0.5, 0.7, 0.9)
-"""Fractions along a segment at which a grazing contact with a face is looked for."""
-
-
 def _grazing(geometry: FaceGeometry, wedges: WedgeArrays, poly: FloatArray, prims: IntArray,
              pattern: npt.NDArray[np.uint8], tol: float) -> npt.NDArray[np.bool_]:
     """(M,): some segment runs inside the plane of a face and over it (grazing contact).
@@ -781,7 +777,12 @@ def _grazing(geometry: FaceGeometry, wedges: WedgeArrays, poly: FloatArray, prim
     exists there (the visibility graph has no arc for it). Straight-edge scenes make
     it systematic for diffracted paths, e.g. from a building corner along the
     coplanar wall of the next building. The faces of the wedges and the faces the
-    segment starts or ends on are not tested.
+    segment starts or ends on are not tested. The contact is decided exactly: the
+    segment is clipped by every triangle of the face (:func:`_overlap_length`), so a
+    contact anywhere along it counts, whatever its length beyond ``tol`` (a test at a
+    few sample points missed a wall met between two of them, and the ray cast, which
+    then decided, depends on the direction of a segment in a face's plane: the path
+    was found one way and not the other).
     """
     m, jp2, _ = poly.shape
     bad = np.zeros(m, dtype=bool)
@@ -804,13 +805,41 @@ def _grazing(geometry: FaceGeometry, wedges: WedgeArrays, poly: FloatArray, prim
         skip = np.any(own[rows, k] == faces[:, None], axis=1) | np.any(
             own[rows, k + 1] == faces[:, None], axis=1)
         rows, faces = rows[~skip], faces[~skip]
-        for frac in GRAZING_SAMPLES:
-            if not len(rows):
-                break
-            x = a[rows] + frac * (b[rows] - a[rows])
-            hit = geometry.contains(x, faces)
+        if len(rows):
+            hit = _overlap_length(geometry, a[rows], b[rows], faces, tol) > tol
             bad[rows[hit]] = True
     return bad
+
+
+def _overlap_length(geometry: FaceGeometry, a: FloatArray, b: FloatArray, faces: IntArray,
+                    tol: float) -> FloatArray:
+    """(K,) longest part [m] of each segment ``a -> b`` (K, 3), lying in the plane of face
+    ``faces`` (K,), inside one of that face's triangles (closed, grown by ``tol``)."""
+    length = np.linalg.norm(b - a, axis=1)
+    best = np.zeros(len(a))
+    normal = geometry.normal[faces]
+    for slot in range(geometry.tri_a.shape[1]):
+        rows = np.flatnonzero(geometry.num_triangles[faces] > slot)
+        if not len(rows):
+            break
+        f, n = faces[rows], normal[rows]
+        p0 = geometry.tri_a[f, slot]
+        corners = (p0, p0 + geometry.tri_e1[f, slot], p0 + geometry.tri_e2[f, slot])
+        lo, hi = np.zeros(len(rows)), np.ones(len(rows))
+        for i in range(3):
+            pi, pj, opp = corners[i], corners[(i + 1) % 3], corners[(i + 2) % 3]
+            m = np.cross(n, pj - pi)
+            m *= np.sign(np.einsum("ij,ij->i", m, opp - pi))[:, None]
+            m /= np.maximum(np.linalg.norm(m, axis=1), 1e-300)[:, None]     # inward, unit
+            g0 = np.einsum("ij,ij->i", m, a[rows] - pi) + tol             # g0 + s c >= 0
+            c = np.einsum("ij,ij->i", m, b[rows] - a[rows])
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                s = -g0 / c
+            lo = np.where(c > 0, np.maximum(lo, s), lo)
+            hi = np.where(c < 0, np.minimum(hi, s), hi)
+            hi = np.where((c == 0) & (g0 < 0), -1.0, hi)
+        best[rows] = np.maximum(best[rows], (hi - lo) * length[rows])
+    return best
 
 
 def _exterior(wedges: WedgeArrays, w: IntArray, rel: FloatArray, tol: float
