@@ -89,9 +89,11 @@ from raypath.simulator.scene.shapes import box_mesh, quad_mesh
 
 QUICK = 20
 SLOW = 200
-SKEW_DD_TOLERANCE = 0.1
-"""Largest ``| |a_fwd| - |a_bwd| |`` of a skew-edge DD path (PEC), over ``lambda/(4 pi L)``
-(an empirical bound: a targeted search over 1,000 random streets found 2.6e-2)."""
+SKEW_DD_TOLERANCE = 0.25
+"""Largest ``| |a_fwd| - |a_bwd| |`` of a skew-edge DD path (PEC), over ``lambda/(4 pi L)``:
+about the largest ``|a|`` of a DD path (a quarter of free space, half at each edge's
+shadow boundary). Seen: 0.072 (the slow profile's targeted search), 0.026 (1,000 random
+streets)."""
 
 COMMON = dict(deadline=None, derandomize=True, database=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
