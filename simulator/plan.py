@@ -171,6 +171,10 @@ def _scene_has_wedges(scene) -> bool:
     return len(scene.wedges) > 0
 
 
+_BRANCHING: dict = {}
+"""Measured tree statistics by scene content hash: measured once per scene and process."""
+
+
 def graph_build_seconds(num_faces: int, num_wedges: int) -> float:
     """Estimated exact visibility-graph build [s] (2 workers), from the node count."""
     nodes = num_faces + num_wedges
@@ -201,7 +205,12 @@ def graph_pays(scene, orders: tuple[int, int, int, int], n_transmitters: int,
     out = {"graph_build_s": build_s}
     if build_s > GRAPH_MAX_BUILD_S or orders[3] < 1 or n_faces == 0:
         return False, out
-    sizes = level_sizes(measure_branching(scene), *orders)
+    branching = _BRANCHING.get(scene.content_hash)
+    if branching is None:
+        branching = _BRANCHING[scene.content_hash] = measure_branching(scene)
+        while len(_BRANCHING) > 64:
+            _BRANCHING.pop(next(iter(_BRANCHING)))
+    sizes = level_sizes(branching, *orders)
     beam_s = BEAM_SECONDS_PER_PAIR * sum(sizes) * max(n_receivers, 1)
     graph_s = GRAPH_FIXED_S_PER_FACE * n_faces + GRAPH_TRACE_RATIO * beam_s
     saving_s = (beam_s - graph_s) * n_transmitters
