@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import importlib.metadata
+import inspect
 import json
 import os
 import platform
@@ -39,14 +40,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 LLVM19 = "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1"
 PACKAGES = ("raypath", "sionna-rt", "mitsuba", "drjit", "numpy", "scipy", "embreex", "numba",
             "shapely")
-ENGINE_DIRS = ("physics", "visibility", "simulator", "references")
+ENGINE_DIRS = ("physics", "visibility", "simulator", "references", "validation")
 
 
 def engine_hash() -> str:
-    """SHA-256 (16 hex) of the engine's and references' Python sources."""
+    """SHA-256 (16 hex) of the Python sources of the engine, the references and the
+    validation scripts the sections import (the sections' own code is hashed per
+    section, :func:`cache_key`)."""
     h = hashlib.sha256()
     for folder in ENGINE_DIRS:
         for path in sorted((ROOT / folder).rglob("*.py")):
+            if path.name in ("report.py", "sections.py") and path.parent.name == "validation":
+                continue
             h.update(str(path.relative_to(ROOT)).encode())
             h.update(path.read_bytes())
     return h.hexdigest()[:16]
@@ -76,8 +81,10 @@ def machine() -> dict[str, str]:
 
 
 def cache_key(section, quick: bool, code: str) -> str:
+    own = hashlib.sha256(inspect.getsource(section.compute).encode()).hexdigest()[:16]
     text = json.dumps({"section": section.name, "quick": quick, "params": section.params(quick),
-                       "scenes": section.scene_hashes(), "code": code}, sort_keys=True)
+                       "scenes": section.scene_hashes(), "code": code, "own": own},
+                      sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -97,7 +104,7 @@ def run_section(section, quick: bool, cache_dir: Path, figures: Path, code: str,
         result["error"] = None
     except Exception:                                       # reported, never hidden
         result = {"rows": [], "verdict": False, "summary": "the section raised an exception",
-                  "figures": [], "error": traceback.format_exc(limit=6)}
+                  "figures": [], "error": traceback.format_exc(limit=-8)}
     result["seconds"] = time.perf_counter() - t0
     result["cached"] = False
     if result["error"] is None:
@@ -140,7 +147,8 @@ def write_report(path: Path, results: list[tuple], quick: bool, figures_rel: str
     for s, r in results:
         mark = "PASS" if r["verdict"] else "**FAIL**"
         cached = " (cached)" if r.get("cached") else ""
-        out.append(f"| [{s.title}](#{s.name}) | {mark} | {s.tolerance} | "
+        tolerance = s.tolerance.replace("|", "\\|")
+        out.append(f"| [{s.title}](#{s.name}) | {mark} | {tolerance} | "
                    f"{r['seconds']:.1f}{cached} |")
     out.append("")
     for s, r in results:
