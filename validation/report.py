@@ -81,7 +81,11 @@ def machine() -> dict[str, str]:
 
 
 def cache_key(section, quick: bool, code: str) -> str:
-    own = hashlib.sha256(inspect.getsource(section.compute).encode()).hexdigest()[:16]
+    try:
+        source = inspect.getsource(section.compute).encode()
+    except (OSError, TypeError):                 # defined where no source file exists
+        source = section.compute.__code__.co_code
+    own = hashlib.sha256(source).hexdigest()[:16]
     text = json.dumps({"section": section.name, "quick": quick, "params": section.params(quick),
                        "scenes": section.scene_hashes(), "code": code, "own": own},
                       sort_keys=True, default=str)
