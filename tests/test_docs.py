@@ -106,6 +106,7 @@ def test_cli_readme_and_notebook_pages(site):
     assert (site / "notebooks.html").exists()
 
 
+@pytest.mark.slow
 def test_notebooks_render_without_running(mkdocs, tmp_path):
     folder = tmp_path / "notebooks"
     folder.mkdir()

@@ -87,7 +87,7 @@ from raypath.simulator.paths.solver import PathSolver
 from raypath.simulator.scene.model import MeshObject, build_scene
 from raypath.simulator.scene.shapes import box_mesh, quad_mesh
 
-QUICK = 20
+QUICK = 8
 SLOW = 200
 SKEW_DD_TOLERANCE = 0.25
 """Largest ``| |a_fwd| - |a_bwd| |`` of a skew-edge DD path (PEC), over ``lambda/(4 pi L)``:

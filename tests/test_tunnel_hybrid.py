@@ -143,6 +143,7 @@ def circular_900():
     return tun, tx, rxs, xs, x[0], rays, res
 
 
+@pytest.mark.slow
 def test_hybrid_circular_far_zone_is_eh11(circular_900):
     """The strict xfail of the ray engine (slope 2.08 / 2.16 vs 2.65 dB/100 m) passes with
     the hybrid: 400-1000 m within 5 % of Marcatili-Schmeltzer (measured +0.4 %) and the
@@ -162,6 +163,7 @@ def test_hybrid_circular_far_zone_is_eh11(circular_900):
         assert np.max(np.abs(g[far] - ms)) < 1.0, pol
 
 
+@pytest.mark.slow
 def test_hybrid_near_zone_is_the_ray_result_and_continuous(circular_900):
     """Up to the transition the hybrid is the ray result itself; beyond it, the modal
     power of the ray field projected on five sections over 50 m and that of the

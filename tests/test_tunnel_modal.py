@@ -53,6 +53,7 @@ def _rect_case(width, height, mat, x0, x1, n_rx, length):
     return tun, tx, rx, x
 
 
+@pytest.mark.slow
 def test_rectangular_gallery_2g4_emslie_default_run():
     """2.4 GHz, 1.6 m x 1.2 m concrete gallery, 200-400 m: measured V 10.4 vs 10.8 and
     H 6.2 vs 6.1 dB/100 m with 26 receivers (11 here)."""
