@@ -320,18 +320,26 @@ def cfr_sionna(p: dict, figures: Path) -> dict:
 
 
 # ------------------------------------------------------------------ tunnels
-def tunnel_modal(p: dict, figures: Path) -> dict:
-    from raypath.simulator.tunnel.images import ImageTunnelSolver
+def rock_tunnel(x0: float, x1: float, n: int):
+    """The issue-21 tunnel (4 x 3 m, eps_r 5, 0.01 S/m, 1,100 m), its off-axis transmitter
+    and ``n`` receivers from ``x0`` to ``x1`` [m]."""
     from raypath.visibility.tunnel_geometry import (RectangularProfile, StraightSection,
                                                     build_tunnel)
-    from references.tunnel_modes import (ROCK, emslie_db_per_m, fit_db_per_100m,
-                                         rectangular_mode_sum)
+    from references.tunnel_modes import ROCK
 
     tun = build_tunnel(RectangularProfile(4.0, 3.0), [StraightSection(1100.0)],
                        {"walls": ROCK, "floor": ROCK, "ceiling": ROCK})
-    tx = np.array([1.0, 0.1, 1.59])
-    x = np.linspace(500.0, 1000.0, p["receivers"])
+    x = np.linspace(x0, x1, n)
     rx = np.stack([x, np.full_like(x, -0.1), np.full_like(x, 1.455)], axis=1)
+    return tun, np.array([1.0, 0.1, 1.59]), rx, x
+
+
+def tunnel_modal(p: dict, figures: Path) -> dict:
+    from raypath.simulator.tunnel.images import ImageTunnelSolver
+    from references.tunnel_modes import (ROCK, emslie_db_per_m, fit_db_per_100m,
+                                         rectangular_mode_sum)
+
+    tun, tx, rx, x = rock_tunnel(500.0, 1000.0, p["receivers"])
     seconds, paths = timed(lambda: ImageTunnelSolver(p["order"])(tun, tx, rx))
     eta = ROCK.eta(9e8)
     rows, ok = [], True
@@ -365,15 +373,8 @@ def tunnel_modal(p: dict, figures: Path) -> dict:
 def tunnel_orders(p: dict, figures: Path) -> dict:
     """Error against run time of the image method's order (knob), against K = 120."""
     from raypath.simulator.tunnel.images import ImageTunnelSolver
-    from raypath.visibility.tunnel_geometry import (RectangularProfile, StraightSection,
-                                                    build_tunnel)
-    from references.tunnel_modes import ROCK
 
-    tun = build_tunnel(RectangularProfile(4.0, 3.0), [StraightSection(1100.0)],
-                       {"walls": ROCK, "floor": ROCK, "ceiling": ROCK})
-    tx = np.array([1.0, 0.1, 1.59])
-    x = np.linspace(100.0, 1000.0, p["receivers"])
-    rx = np.stack([x, np.full_like(x, -0.1), np.full_like(x, 1.455)], axis=1)
+    tun, tx, rx, x = rock_tunnel(100.0, 1000.0, p["receivers"])
     ref = 10 * np.log10(ImageTunnelSolver(p["reference"])(tun, tx, rx).received_gain(9e8, "V"))
     rows, errs = [], []
     for k in p["orders"]:
