@@ -73,6 +73,7 @@ def test_scene_without_wedges_runs_no_utd(box, monkeypatch):
     plan = paths.metadata["plan"]
     assert "D" not in plan["mechanisms"] and plan["skipped"]["utd"].startswith("the scene has")
     assert any("no diffracting edge" in r for r in plan["reasons"])
+    assert paths.metadata["errors"]["truncation"]["last_order"] == 2   # D dropped: depth 2
     # the same paths as without the diffraction request
     plain = raypath.PathSolver(max_num_reflections=2)(box, TX, RX, 3.5e9)
     assert paths.num_paths == plain.num_paths

@@ -243,7 +243,7 @@ class PathSolver:
                             rx, diffracted.faces, diffracted.types, stats,
                             self.diffraction_lit_region))
             result = assemble(tx, rx, out, self.max_depth, stats)
-        stats["max_depth"] = self.max_depth
+        stats["max_depth"] = depth             # the order limit in force (D dropped: less)
         stats["plan"] = plan.as_dict()
         stats["timings_s"] = stages.as_dict()
         return result
@@ -284,7 +284,7 @@ class PathSolver:
             paths = evaluate(scene, geometry, frequency_hz, tx, rxs, self.surface_model,
                              metadata={"solver": self.settings()},
                              diffraction_model=self.diffraction_model)
-            paths.metadata["errors"] = path_errors(scene, paths, self.max_depth)
+            paths.metadata["errors"] = path_errors(scene, paths, geometry.stats["max_depth"])
         paths.metadata["plan"] = geometry.stats["plan"]
         paths.metadata["timings_s"] = stages.as_dict()
         return paths
