@@ -232,3 +232,41 @@ def test_grid_on_the_walls_and_degenerate_corners():
     a, d = 10 ** (area.path_gain_db[0] / 10), 10 ** (adaptive.path_gain_db[0] / 10)
     assert np.array_equal(a > 0, d > 0)
     assert _rmse_db(d, a) < 0.15
+
+
+def test_a_candidate_whose_booleans_fail_goes_to_the_point_method(monkeypatch):
+    """Every shadow subtraction made to fail (as GEOS may on a degenerate beam): the map
+    still completes, the candidates go to the adaptive point method, the warnings say
+    how many, and the map agrees with the unbroken one to the point method's error."""
+    from raypath.simulator.coverage import booleans
+
+    scene = street_scene()
+    grid = plane_grid([-30.537, -30.513, 29.463, 29.487], 1.5, 2.0)
+    tx = [[-20.0, -1.0, 6.0]]
+
+    def solve():
+        return CoverageSolver(max_num_reflections=2, cell_average="area", sub_samples=4)(
+            scene, tx, grid, F)
+
+    good = solve()
+    real = booleans.overlay
+
+    def broken(op, a, b, scale, stats=None):
+        import shapely
+        if op is not shapely.difference:
+            return real(op, a, b, scale, stats)
+        stats["boolean_failed"] = stats.get("boolean_failed", 0) + len(a)
+        return np.full(len(a), shapely.Polygon(), dtype=object), np.ones(len(a), bool)
+
+    monkeypatch.setattr(booleans, "overlay", broken)
+    bad = solve()
+    st = bad.metadata["stats"]
+    assert st["boolean_failed"] > 0
+    assert st["candidates_point_method"] >= st["boolean_failed"] > 0
+    assert any("failed every try" in w for w in bad.metadata["warnings"])
+    g = 10 ** (good.path_gain_db[0] / 10)
+    b = 10 ** (bad.path_gain_db[0] / 10)
+    # (measured: 7 of 527 cells differ in being reached, footprints narrower than the
+    # point method's samples; 0.17 dB)
+    assert np.sum((g > 0) != (b > 0)) <= 0.02 * np.sum(g > 0)
+    assert _rmse_db(g, b) < 0.3

@@ -41,7 +41,9 @@ runs without it).
 Convex pieces: a face whose convex hull has the area of its triangles is one piece
 (its hull), any other face contributes its triangles. Clipping and projection run in
 compiled kernels (numba; the same source runs as Python when numba is absent, see
-:mod:`raypath.visibility.compiled`); polygon booleans use shapely (GEOS).
+:mod:`raypath.visibility.compiled`); polygon booleans use shapely (GEOS) through
+:mod:`raypath.simulator.coverage.booleans`, which hands a candidate whose booleans fail
+every try to the point method instead of failing the map.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from raypath.simulator.coverage import booleans
 from raypath.simulator.interactions import InteractionType
 from raypath.visibility.clipping import clip_chain, ring_box_moments
 from raypath.visibility.compiled import jit, use
@@ -871,7 +874,9 @@ def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: Flo
     polygons : (C,) object
         shapely (Multi)Polygons [m] (empty geometry where the candidate reaches no point).
     degenerate : (C,) bool
-        Candidates whose final image lies on the plane (not computed; polygon empty).
+        Candidates left to another method (polygon empty): their final image lies on
+        the plane, or one of their polygon booleans failed every try of
+        :mod:`raypath.simulator.coverage.booleans` (counted in ``stats``).
     """
     import shapely
 
@@ -890,10 +895,12 @@ def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: Flo
     clock = [time.perf_counter()]
     a, b = unfolding_maps(normal, offset, faces, types)
     nn, dd = _unfolded_planes(normal, offset, faces, a, b)
-    window = _windows(pieces, faces, apex, a, b, nn, dd, rect, height, margin, tiny)
+    window, failed = _windows(pieces, faces, apex, a, b, nn, dd, rect, height, margin, tiny,
+                              scale, stats)
     alive = np.flatnonzero(~shapely.is_empty(window) & (shapely.area(window) > tiny))
     if not len(alive):
         result[live] = window
+        degenerate[live[failed]] = True
         return result, degenerate
     clock.append(time.perf_counter())
     bounds = shapely.bounds(window[alive])
@@ -903,8 +910,15 @@ def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: Flo
     clock.append(time.perf_counter())
     if shadows is not None:
         xy, count, owner = shadows
-        window[alive] = _subtract_shadows(window[alive], xy, count, owner, bounds, tiny, stats)
+        window[alive], bad = _subtract_shadows(window[alive], xy, count, owner, bounds, tiny,
+                                               scale, stats)
+        failed[alive[bad]] = True
+    # a ring with a non-finite vertex covers no cells that can be named: hand it over
+    box = shapely.bounds(window)
+    failed |= ~shapely.is_empty(window) & ~np.isfinite(box).all(axis=1)
+    window[failed] = shapely.Polygon()
     result[live] = window
+    degenerate[live[failed]] = True
     clock.append(time.perf_counter())
     if stats is not None:
         for name, t0, t1 in zip(("windows_s", "occluder_clipping_s", "shadow_subtraction_s"),
@@ -915,16 +929,18 @@ def lit_polygons(pieces: Pieces, normal: FloatArray, offset: FloatArray, tx: Flo
 
 def _windows(pieces: Pieces, faces: IntArray, apex: FloatArray, a: FloatArray, b: FloatArray,
              nn: FloatArray, dd: FloatArray, rect: tuple[float, float, float, float],
-             height: float, margin: float, tiny: float) -> np.ndarray:
+             height: float, margin: float, tiny: float, scale: float, stats: dict | None
+             ) -> tuple[np.ndarray, npt.NDArray[np.bool_]]:
     """The window of each candidate (C,) on the plane: its faces unfolded into the last
     segment's frame, each clipped beyond the previous one's plane, projected from the
-    final image ``apex`` (C, 3) and intersected (the map rectangle for line of sight)."""
+    final image ``apex`` (C, 3) and intersected (the map rectangle for line of sight);
+    and the candidates whose polygon booleans failed (:mod:`booleans`; window empty)."""
     import shapely
 
     n_l, j = faces.shape
     window = np.full(n_l, shapely.box(*rect), dtype=object)
     if not j:
-        return window
+        return window, np.zeros(n_l, dtype=bool)
     full_rect = np.broadcast_to(np.asarray(rect, float), (n_l, 4))
     cone = _cone_planes(apex, full_rect, height, margin)
     planes = np.zeros((n_l * j, MAX_PLANES, 4))
@@ -954,15 +970,21 @@ def _windows(pieces: Pieces, faces: IntArray, apex: FloatArray, a: FloatArray, b
     uniq, first, counts = np.unique(owner, return_index=True, return_counts=True)
     single = counts == 1
     per_set[uniq[single]] = geoms[first[single]]
+    failed = np.zeros(n_l * j, dtype=bool)
     for s, f0, m in zip(uniq[~single], first[~single], counts[~single]):
-        per_set[s] = shapely.union_all(geoms[f0:f0 + m])
+        per_set[s] = booleans.union(geoms[f0:f0 + m], scale, stats)
+        failed[s] = per_set[s] is None
+    failed = failed.reshape(n_l, j).any(axis=1)
     per_set = per_set.reshape(n_l, j)
     dark = np.array([[g is None for g in row] for row in per_set], dtype=bool).any(axis=1)
     for k in range(j):
-        ok = ~dark
-        window[ok] = shapely.intersection(window[ok], per_set[ok, k])
+        ok = np.flatnonzero(~dark)
+        window[ok], bad = booleans.overlay(shapely.intersection, window[ok], per_set[ok, k],
+                                           scale, stats)
+        failed[ok[bad]] = True
+        dark[ok[bad]] = True
     window[dark] = shapely.Polygon()
-    return window
+    return window, failed
 
 
 def _segment_sets(apex: FloatArray, a: FloatArray, b: FloatArray, nn: FloatArray,
@@ -1027,7 +1049,8 @@ SEQUENTIAL_ROUNDS = 1024
 
 
 def _subtract_shadows(lit: np.ndarray, xy: FloatArray, count: IntArray, owner: IntArray,
-                      bounds: FloatArray, tiny: float, stats: dict | None) -> np.ndarray:
+                      bounds: FloatArray, tiny: float, scale: float, stats: dict | None
+                      ) -> tuple[np.ndarray, npt.NDArray[np.bool_]]:
     """``lit[c]`` minus the shadows of candidate ``owner``: convex polygons of ``count``
     vertices each, one after the other in ``xy``; ``bounds`` (C, 4) of ``lit``.
 
@@ -1035,7 +1058,8 @@ def _subtract_shadows(lit: np.ndarray, xy: FloatArray, count: IntArray, owner: I
     for :data:`SEQUENTIAL_ROUNDS` rounds (vectorised over the candidates; a beam
     blocked by a building is usually emptied by its largest shadows and stops there),
     then the rest that still overlap the lit part's bounding box are merged and
-    subtracted at once."""
+    subtracted at once. Returns the lit parts and the candidates whose booleans failed
+    (:mod:`booleans`; lit part empty)."""
     import shapely
 
     start = np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int64)
@@ -1050,6 +1074,7 @@ def _subtract_shadows(lit: np.ndarray, xy: FloatArray, count: IntArray, owner: I
     ptr = bounds_of[:-1].copy()
     end = bounds_of[1:]
     lit = lit.copy()
+    failed = np.zeros(len(lit), dtype=bool)
     if stats is not None:
         stats["shadows"] = stats.get("shadows", 0) + len(idx)
     for _ in range(SEQUENTIAL_ROUNDS):
@@ -1064,8 +1089,12 @@ def _subtract_shadows(lit: np.ndarray, xy: FloatArray, count: IntArray, owner: I
         ov = (box[sh, 0] <= lb[:, 2]) & (box[sh, 2] >= lb[:, 0]) & \
              (box[sh, 1] <= lb[:, 3]) & (box[sh, 3] >= lb[:, 1])
         if ov.any():
-            lit[act[ov]] = shapely.difference(lit[act[ov]],
-                                              _ragged_polygons(xy, start, count, sh[ov]))
+            hit = act[ov]
+            lit[hit], bad = booleans.overlay(shapely.difference, lit[hit],
+                                             _ragged_polygons(xy, start, count, sh[ov]),
+                                             scale, stats)
+            failed[hit[bad]] = True
+            ptr[hit[bad]] = end[hit[bad]]
         ptr[act] += 1
     rest = np.flatnonzero(ptr < end)
     rest = rest[~shapely.is_empty(lit[rest])]
@@ -1074,10 +1103,18 @@ def _subtract_shadows(lit: np.ndarray, xy: FloatArray, count: IntArray, owner: I
         lb = shapely.bounds(lit[c])
         sh = sh[(box[sh, 0] <= lb[2]) & (box[sh, 2] >= lb[0]) & (box[sh, 1] <= lb[3])
                 & (box[sh, 3] >= lb[1])]
-        if len(sh):
-            lit[c] = shapely.difference(lit[c],
-                                        shapely.union_all(_ragged_polygons(xy, start, count, sh)))
-    return lit
+        if not len(sh):
+            continue
+        merged = booleans.union(_ragged_polygons(xy, start, count, sh), scale, stats)
+        if merged is None:
+            failed[c] = True
+            continue
+        out, bad = booleans.overlay(shapely.difference, lit[c:c + 1],
+                                    np.array([merged], dtype=object), scale, stats)
+        lit[c] = out[0]
+        failed[c] |= bad[0]
+    lit[failed] = shapely.Polygon()
+    return lit, failed
 
 
 # ------------------------------------------------------------------ rasterisation

@@ -296,6 +296,11 @@ class CoverageSolver:
             stages.add("geometric_and_physical", time.perf_counter() - t2)
             if progress:
                 progress((t + 1) / n_tx)
+        if stats.get("boolean_snapped") or stats.get("boolean_failed"):
+            warnings.add(f"lit regions: {stats.get('boolean_snapped', 0)} polygon booleans "
+                         "failed in floating point and were repaired and snap-rounded; "
+                         f"{stats.get('boolean_failed', 0)} failed every try and their "
+                         "candidates went to the adaptive point method")
         meta = {"solver": self.settings(), "pruning_used": pruning, "scene": scene.name,
                 "scene_hash": scene.content_hash, "frequency_hz": f, "cells": n_cells,
                 "masked_cells": int(mask.sum()), "mechanisms": _mechanisms(paths),
