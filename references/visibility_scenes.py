@@ -131,6 +131,41 @@ def office_floor(rooms_x: int = 4, rooms_y: int = 2, desks: bool = True):
     return scene_of(*parts, name="office_floor")
 
 
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    axis = axis / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+def triangular_prism(length: float, width: float):
+    """A closed, outward-wound prism of length ``length`` along z [m] on an equilateral
+    triangle of side ``width`` [m], centred at the origin: (vertices, triangles)."""
+    ang = np.pi / 2 + 2 * np.pi * np.arange(3) / 3
+    ring = width / np.sqrt(3) * np.stack([np.cos(ang), np.sin(ang)], 1)
+    v = np.concatenate([np.c_[ring, np.full(3, -length / 2)], np.c_[ring, np.full(3, length / 2)]])
+    t = [[0, 2, 1], [3, 4, 5]]                          # bottom (-z), top (+z)
+    for i in range(3):
+        j = (i + 1) % 3
+        t += [[i, j, j + 3], [i, j + 3, i + 3]]
+    return v, np.array(t)
+
+
+def pencils(n: int = 3, width: float = 0.1, length: float = 4.0, seed: int = 5):
+    """Closed pencil-like prisms, ``n`` of them (square boxes, every third one
+    triangular), ``width`` x ``length`` [m], randomly turned and placed in a 4 m cube:
+    their faces see each other from inside across convex edges."""
+    rng = np.random.default_rng(seed)
+    parts = []
+    for k in range(n):
+        if k % 3 == 2:
+            v, t = triangular_prism(length, width)
+        else:
+            v, t = box([-width / 2, -width / 2, -length / 2], [width / 2, width / 2, length / 2])
+        rot = _rotation(rng.normal(size=3), rng.uniform(0, np.pi))
+        parts.append((v @ rot.T + rng.uniform(-2, 2, 3), t))
+    return scene_of(*parts, name="pencils")
+
+
 # ------------------------------------------------------------------ checks
 def numpy_caster(scene) -> RayCaster:
     """The brute-force float64 ray caster (independent of Embree)."""

@@ -26,6 +26,14 @@ Build (:func:`build_graph`):
    the line-space proof) for the pairs still without a witness, spread over
    worker processes.
 
+Interiors of closed solids are decided like any other space: two faces of one closed
+solid whose inside sides pass the side rules are an arc on those sides (across every
+edge of a convex prism), because a path that enters a solid by a transmission,
+reflects inside it and leaves by another (T R T inside a thick wall or a building)
+needs them; a solid thinner than the plane tolerance is flat (its faces are coplanar
+and see nothing). ``tests/test_visibility_interiors.py`` checks both on pencil-like
+prisms, and the T R T paths against the unpruned tree.
+
 Visibility is symmetric, so each unordered pair is decided once and stored in
 both directions (the witness reversed). Storage is sparse (sorted arc arrays with
 a CSR index over ``(node, side)``); this module never opens a file (the on-disk
