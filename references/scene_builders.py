@@ -61,3 +61,20 @@ def street_scene():
         objs.append(MeshObject(f"b{i}", *box_mesh(np.array(lo), np.array(hi)),
                                get_material("itu_brick")))
     return build_scene("street", objs)
+
+
+def cut_out(scene, lo, hi, name: str | None = None):
+    """The triangles of ``scene`` whose centroid lies in the horizontal box
+    ``lo``-``hi`` (x, y) [m], one object per source object, same materials."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    centre = scene.corners.mean(axis=1)[:, :2]
+    inside = np.all((centre >= lo) & (centre <= hi), axis=1)
+    objs = []
+    for k, obj in enumerate(scene.object_names):
+        tris = scene.triangles[inside & (scene.triangle_object == k)]
+        if not len(tris):
+            continue
+        used, local = np.unique(tris, return_inverse=True)
+        mat = scene.materials[int(scene.triangle_material[inside & (scene.triangle_object == k)][0])]
+        objs.append(MeshObject(obj, scene.vertices[used], local.reshape(-1, 3), mat))
+    return build_scene(name or f"{scene.name}_cut", objs)

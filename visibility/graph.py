@@ -664,13 +664,15 @@ class PointVisibility:
 
 
 def visible_from_point(vs: VisibilityScene, point: npt.ArrayLike, samples: int = 12,
-                       wedges: bool = True) -> PointVisibility:
+                       wedges: bool = True, only: npt.ArrayLike | None = None
+                       ) -> PointVisibility:
     """The faces and wedges that ``point`` (3,) [m] sees (exact, see :mod:`raypath.visibility.exact`).
 
     Vectorised sampling first (rays to stored node samples), then the exact
     point-to-node test for the nodes without a sampled witness. ``wedges=False``
     decides the faces only (for paths without diffraction; the wedges' point-edge
-    proofs are most of the cost in large scenes).
+    proofs are most of the cost in large scenes); ``only`` (node ids) decides those
+    nodes and no other.
     """
     p = np.asarray(point, dtype=np.float64).reshape(3)
     F, W = vs.num_faces, vs.num_wedges
@@ -688,6 +690,10 @@ def visible_from_point(vs: VisibilityScene, point: npt.ArrayLike, samples: int =
         in_free = (np.einsum("ij,ij->i", rel, vs.wedges.n0) > vs.tol) | (
             np.einsum("ij,ij->i", rel, vs.wedges.nn) > vs.tol)
         candidate[F:] = in_free & wedges
+    if only is not None:
+        chosen = np.zeros(N, dtype=bool)
+        chosen[np.asarray(only, dtype=np.int64)] = True
+        candidate &= chosen
     nodes = np.flatnonzero(candidate)
     S = node_samples(vs, samples)[nodes]                      # (m, k, 3)
     starts = np.broadcast_to(p, S.shape).reshape(-1, 3)

@@ -1214,3 +1214,202 @@ def _raster_chunk(xy, ring_start, ring_sign, cand_ring, box, n_cells, x0, y0, ce
     ok = frac >= FRACTION_FLOOR
     cand = np.repeat(cands, n_cells)
     return (cand[ok], (iy * nx + ix)[ok], frac[ok], np.stack([cx[ok], cy[ok]], 1), full[ok])
+
+
+# ------------------------------------------------------------------ faces seen from a point
+SEEN_GAP = 1e-9
+"""Relative (to the scene size) distance by which :func:`faces_seen_from_point` grows
+each shadow: a face seen only through gaps narrower than twice this counts as unseen
+(the rounding slivers along the edges that a face shares with its occluders close),
+and a lit part left is at least this far from every shadow, so its witness segment
+is robust."""
+WITNESS_DEPTH = 1e-6
+"""Relative (to the scene size) depth inside a lit part of the witness point that
+:func:`faces_seen_from_point` returns (100x the ray caster's end offset)."""
+MITRE_LIMIT = 10.0
+"""Longest corner offset of a grown shadow, in units of the growth."""
+
+
+@jit
+def _grow_convex(xy, start, count, delta, out):
+    """Each convex ring ``xy[start[r]:start[r] + count[r]]`` with its edges moved out by
+    ``delta`` (mitred corners, at most :data:`MITRE_LIMIT` ``delta`` out; zero-length
+    edges take their neighbour's normal), written to the same rows of ``out``."""
+    for r in range(count.shape[0]):
+        a = start[r]
+        m = count[r]
+        acc = 0.0
+        for v in range(m):
+            p = a + v
+            q = a + (v + 1) % m
+            acc += xy[p, 0] * xy[q, 1] - xy[q, 0] * xy[p, 1]
+        orient = 1.0 if acc >= 0 else -1.0
+        for v in range(m):
+            p = a + v
+            # outward normals of the edges before and after vertex v (skipping zero edges)
+            nx0 = 0.0
+            ny0 = 0.0
+            for k in range(1, m):
+                i0 = a + (v - k + m) % m
+                i1 = a + (v - k + 1 + m) % m
+                ex = xy[i1, 0] - xy[i0, 0]
+                ey = xy[i1, 1] - xy[i0, 1]
+                ln = np.sqrt(ex * ex + ey * ey)
+                if ln > 0.0:
+                    nx0 = orient * ey / ln
+                    ny0 = -orient * ex / ln
+                    break
+            nx1 = 0.0
+            ny1 = 0.0
+            for k in range(m - 1):
+                i0 = a + (v + k) % m
+                i1 = a + (v + k + 1) % m
+                ex = xy[i1, 0] - xy[i0, 0]
+                ey = xy[i1, 1] - xy[i0, 1]
+                ln = np.sqrt(ex * ex + ey * ey)
+                if ln > 0.0:
+                    nx1 = orient * ey / ln
+                    ny1 = -orient * ex / ln
+                    break
+            c = 1.0 + nx0 * nx1 + ny0 * ny1
+            bx = nx0 + nx1
+            by = ny0 + ny1
+            f = 1.0 / c if c > 0.0 else 0.0
+            lb = np.sqrt(bx * bx + by * by) * f
+            if lb > MITRE_LIMIT or c <= 0.0:
+                norm = np.sqrt(bx * bx + by * by)
+                f = MITRE_LIMIT / norm if norm > 0.0 else 0.0
+            out[p, 0] = xy[p, 0] + delta * bx * f
+            out[p, 1] = xy[p, 1] + delta * by * f
+
+
+def faces_seen_from_point(pieces: Pieces, normal: FloatArray, offset: FloatArray,
+                          point: FloatArray, faces: IntArray, scale: float,
+                          stats: dict | None = None) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """The lit part of each face (C,) seen from ``point`` (3,) [m]: the face minus the
+    shadows that every other scene piece strictly between the point and the face's
+    plane casts on it (central projection from the point, in the face's own frame).
+
+    The same computation as :func:`lit_polygons` for the line of sight, with the
+    receiver plane turned into each face's plane: the frame ``x -> Q x + b`` puts the
+    face at ``z = 0`` with the point above it, the window is the face itself, and the
+    occluders are culled, clipped to the cone from the point through the face's box,
+    projected and subtracted with the same kernels and booleans. Faces must not
+    contain the point in their plane.
+
+    Returns
+    -------
+    witness : (C, 3) [m]
+        A point of each face's lit part at least :data:`WITNESS_DEPTH` inside it (NaN
+        where the face has no lit part, counting gaps narrower than :data:`SEEN_GAP`
+        as shut).
+    undecided : (C,) bool
+        Faces whose lit part is thinner than :data:`WITNESS_DEPTH` or whose booleans
+        failed every try (witness NaN): for an exact test to decide.
+    """
+    import shapely
+
+    p = np.asarray(point, dtype=np.float64).reshape(3)
+    faces = np.asarray(faces, dtype=np.int64)
+    n_c = len(faces)
+    witness = np.full((n_c, 3), np.nan)
+    if not n_c:
+        return witness, np.zeros(0, dtype=bool)
+    margin = MARGIN * scale
+    tiny = (1e-12 * scale) ** 2
+    d = normal[faces] @ p - offset[faces]
+    side = np.where(d >= 0, 1.0, -1.0)
+    w = normal[faces] * side[:, None]                       # the frame's z: towards the point
+    helper = np.where(np.abs(w[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]),
+                      np.array([[0.0, 1.0, 0.0]]))
+    u = np.cross(w, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(w, u)
+    q = np.stack([u, v, w], axis=1)                         # rows: the frame's axes
+    b = np.zeros((n_c, 3))
+    b[:, 2] = -side * offset[faces]
+    apex = np.einsum("cij,j->ci", q, p) + b
+    # the window: the face's own pieces in its frame (they lie at z = 0)
+    per_face = pieces.face_start[faces + 1] - pieces.face_start[faces]
+    owner = np.repeat(np.arange(n_c), per_face)
+    piece = (np.repeat(pieces.face_start[faces], per_face) + np.arange(len(owner))
+             - np.repeat(np.cumsum(per_face) - per_face, per_face))
+    local = np.einsum("nij,nvj->nvi", q[owner], pieces.verts[piece]) + b[owner][:, None]
+    m = pieces.count[piece]
+    mask = np.arange(local.shape[1])[None] < m[:, None]
+    xy = local[..., :2][mask]
+    start = np.concatenate([[0], np.cumsum(m)[:-1]]).astype(np.int64)
+    geoms = _ragged_polygons(xy, start, m, np.arange(len(m)))
+    window = np.empty(n_c, dtype=object)
+    failed = np.zeros(n_c, dtype=bool)
+    first = np.searchsorted(owner, np.arange(n_c))
+    for c in range(n_c):
+        if per_face[c] == 1:
+            window[c] = geoms[first[c]]
+        else:
+            window[c] = booleans.union(geoms[first[c]:first[c] + per_face[c]], scale, stats)
+            if window[c] is None:
+                failed[c] = True
+                window[c] = shapely.Polygon()
+    window = booleans.polygonal(shapely.make_valid(window))
+    bounds = shapely.bounds(window)
+    alive = np.flatnonzero(~failed & ~shapely.is_empty(window) & (shapely.area(window) > tiny))
+    if not len(alive):
+        return witness, failed
+    box = bounds[alive] + np.array([-1, -1, 1, 1]) * margin
+    planes = np.zeros((len(alive), MAX_PLANES, 4))
+    planes[:, :5] = _cone_planes(apex[alive], box, 0.0, margin)
+    # occluders from the face's plane up, with no margin: a wall standing on the face
+    # shadows it from its foot (a margin would leave a lit strip along the foot); the
+    # pieces flush with the face are dropped from the jobs instead
+    planes[:, 4, 3] = 0.0
+    nplanes = np.full(len(alive), 5, dtype=np.int64)
+    own = faces[alive]
+    found = []
+    flush_tol = PLANE_TOLERANCE * scale
+    for job_set, job_piece in _occluder_jobs(pieces, planes, nplanes, q[alive], b[alive], own,
+                                             own, scale, CULL, stats):
+        # a piece flush with the face (in its plane, e.g. the other side of a wall of zero
+        # thickness) is not an occluder of it
+        par = np.abs(np.einsum("ij,ij->i", normal[pieces.face[job_piece]],
+                               w[alive][job_set])) > 1.0 - 1e-9
+        if par.any():
+            k = np.flatnonzero(par)
+            z = (np.einsum("kvj,kj->kv", pieces.verts[job_piece[k]], w[alive][job_set[k]])
+                 + b[alive][job_set[k], 2][:, None])
+            drop = k[np.abs(z).max(axis=1) <= flush_tol]
+            if len(drop):
+                keep = np.ones(len(job_piece), dtype=bool)
+                keep[drop] = False
+                job_set, job_piece = job_set[keep], job_piece[keep]
+        sxy, cnt = _run_jobs(pieces, job_piece, job_set, q[alive], b[alive], planes, nplanes,
+                             apex[alive], 0.0)
+        found.append((sxy, cnt[cnt >= 3], job_set[cnt >= 3]))
+    lit = window[alive]
+    if found:
+        count = np.concatenate([f[1] for f in found])
+        shadow_of = np.concatenate([f[2] for f in found])
+        sxy = np.concatenate([f[0] for f in found])
+        grown = np.empty_like(sxy)
+        use(_grow_convex)(np.ascontiguousarray(sxy),
+                          np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int64),
+                          count.astype(np.int64), SEEN_GAP * scale, grown)
+        sxy = grown
+        lit, bad = _subtract_shadows(lit, sxy, count, shadow_of, bounds[alive], tiny, scale,
+                                     stats)
+        failed[alive[bad]] = True
+    seen = np.flatnonzero(~shapely.is_empty(lit) & (shapely.area(lit) > tiny))
+    if len(seen):
+        # a point deep inside each lit part (WITNESS_DEPTH from its boundary), so that its
+        # segment from the point can be confirmed by a ray cast; thinner lit parts are
+        # left undecided
+        core = booleans.polygonal(shapely.buffer(lit[seen], -WITNESS_DEPTH * scale,
+                                                 quad_segs=2))
+        thick = ~shapely.is_empty(core)
+        failed[alive[seen[~thick]]] = True
+        seen, core = seen[thick], core[thick]
+        at = shapely.get_coordinates(shapely.point_on_surface(core))
+        c = alive[seen]
+        local_pt = np.c_[at, np.zeros(len(c))] - b[c]
+        witness[c] = np.einsum("cji,cj->ci", q[c], local_pt)
+    return witness, failed

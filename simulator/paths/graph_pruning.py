@@ -23,6 +23,8 @@ first use; :func:`raypath.simulator.paths.solver.graph_path_solver` gives a conf
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import numpy.typing as npt
 
@@ -145,11 +147,15 @@ class RootVisibleBeam(BeamPruned):
     def __init__(self, scene) -> None:
         self._vis = VisibilityScene(scene)
         self._first: IntArray | None = None
+        self.root_stats: dict = {}
 
     def generate(self, geometry: FaceGeometry, source: FloatArray, *args, **kwargs):
-        seen = visible_from_point(self._vis, np.asarray(source, dtype=np.float64),
-                                  wedges=kwargs.get("max_num_diffractions", 0) > 0)
-        self._first = seen.nodes            # faces and wedges (node ids, wedges after faces)
+        wedges = kwargs.get("max_num_diffractions", 0) > 0
+        if len(args) >= 4:
+            wedges = args[3] > 0
+        self._first, self.root_stats = root_visibility(self._vis, geometry,
+                                                       np.asarray(source, dtype=np.float64),
+                                                       wedges)
         return super().generate(geometry, source, *args, **kwargs)
 
     def keep(self, geometry: FaceGeometry, last_face: IntArray, images: FloatArray,
@@ -159,3 +165,45 @@ class RootVisibleBeam(BeamPruned):
         if root.any():
             keep[root] &= np.isin(child[root], self._first)
         return keep
+
+
+def root_visibility(vis: VisibilityScene, geometry: FaceGeometry, source: FloatArray,
+                    wedges: bool) -> tuple[IntArray, dict]:
+    """The nodes (faces, then wedges when ``wedges``) that ``source`` sees, as
+    :func:`raypath.visibility.graph.visible_from_point` decides them, faster.
+
+    Faces are decided first by their lit parts
+    (:func:`raypath.simulator.coverage.lit_regions.faces_seen_from_point`): a face with a
+    lit part is seen when the segment from the source to a point of that part is free
+    (ray cast); a face left with no lit part is unseen (every segment to it meets the
+    interior of another piece, up to the rounding of the polygon booleans: a crack
+    narrower than about 1e-12 of the scene size is closed). The exact test decides the
+    faces whose witness the ray cast rejects or whose booleans failed, and the wedges.
+    Returns the node ids and counts (``root_lit_faces``, ``root_unseen_faces``,
+    ``root_exact_nodes``, ``root_visibility_s``)."""
+    from raypath.simulator.coverage.area import scene_pieces
+    from raypath.simulator.coverage.lit_regions import faces_seen_from_point
+
+    t0 = time.perf_counter()
+    F = vis.num_faces
+    d = geometry.normal @ source - geometry.offset
+    faces = np.flatnonzero(np.abs(d) > vis.tol)
+    witness, failed = faces_seen_from_point(scene_pieces(geometry), geometry.normal,
+                                            geometry.offset, source, faces, geometry.scale)
+    has = np.isfinite(witness[:, 0])
+    free = np.zeros(len(faces), dtype=bool)
+    if has.any():
+        ends = witness[has]
+        free[has] = ~vis.caster.occluded(np.broadcast_to(source, ends.shape), ends,
+                                         np.full(len(ends), -1), faces[has])
+    lit = faces[free]
+    undecided = faces[(has & ~free) | failed]
+    rest = list(undecided)
+    if wedges:
+        rest += list(range(F, F + vis.num_wedges))
+    exact = visible_from_point(vis, source, wedges=wedges, only=np.asarray(rest, np.int64))
+    nodes = np.union1d(lit, exact.nodes).astype(np.int64)
+    return nodes, {"root_lit_faces": int(len(lit)),
+                   "root_unseen_faces": int(len(faces) - len(lit) - len(undecided)),
+                   "root_exact_nodes": int(len(rest)),
+                   "root_visibility_s": time.perf_counter() - t0}
