@@ -190,7 +190,6 @@ def run_coverage(request: dict[str, Any], out_dir: Path, progress) -> dict[str, 
     from raypath.api.warm import job_scene
     from raypath.simulator.io.coverage_io import coverage_npz_bytes, coverage_png_bytes, summary
     from raypath.simulator.io.files import write_atomic
-    from raypath.simulator.scene.checks import device_warnings
 
     t0 = time.perf_counter()
     try:
@@ -212,11 +211,9 @@ def run_coverage(request: dict[str, Any], out_dir: Path, progress) -> dict[str, 
     cmap = solver(scene, request["transmitters"], grid, request["frequency_hz"],
                   progress=lambda f: progress(0.95 * f))
     t2 = time.perf_counter()
-    warnings = device_warnings(scene, request["transmitters"], "transmitter")
     write_atomic(out_dir / "result.npz", coverage_npz_bytes(cmap))
     write_atomic(out_dir / "result.png", coverage_png_bytes(cmap, scene))
-    write_atomic(out_dir / "result.json", json.dumps(summary(cmap, warnings),
-                                                     allow_nan=False).encode())
+    write_atomic(out_dir / "result.json", json.dumps(summary(cmap), allow_nan=False).encode())
     return {"load_s": t1 - t0, "solve_s": t2 - t1, "write_s": time.perf_counter() - t2}
 
 

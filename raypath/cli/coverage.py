@@ -17,7 +17,6 @@ from raypath.cli.common import (Report, check_number, load_scene_cli, out_folder
                                 parse_part, parse_vector, progress_bar, user_errors)
 from raypath.cli.devices import transmitters
 from raypath.simulator.errors import RaypathError
-from raypath.simulator.scene.checks import device_warnings
 
 CELL_AVERAGES = ("points", "adaptive", "area")
 
@@ -89,7 +88,6 @@ def coverage(
         folder = out_folder(out)
         loaded = load_scene_cli(scene, report)
         txs, names = transmitters(loaded, tx, many=True)
-        report.warn_all(device_warnings(loaded, txs, "transmitter", names))
         if box is None:
             lo, hi = loaded.bounds
             box = [lo[0], lo[1], hi[0], hi[1]]
@@ -106,7 +104,8 @@ def coverage(
                                 diffraction_lit_region=lit_region,
                                 diffraction_model=diffraction_model, budget_s=budget)
         with progress_bar(f"coverage of {loaded.name}") as bar:
-            cmap = solver(loaded, txs, grid, f, progress=lambda x: bar("solving", x))
+            cmap = solver(loaded, txs, grid, f, progress=lambda x: bar("solving", x),
+                          transmitter_names=names)
         report.facts(cmap.metadata)
         with report.stage("output"):
             files = write_coverage(cmap, folder, loaded, transmitter_names=names)

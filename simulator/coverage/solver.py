@@ -66,7 +66,7 @@ from raypath.simulator.paths.accuracy import summary as accuracy_summary
 from raypath.simulator.paths.pruning import get_generator
 from raypath.simulator.paths.solver import PathSolver
 from raypath.simulator.plan import Stages, build_structures, plan_paths
-from raypath.simulator.scene.checks import inside_closed_bodies
+from raypath.simulator.scene.checks import device_warnings, inside_closed_bodies
 from raypath.simulator.tasks import SHARED, chunks, merge_stats, run_tasks
 
 FloatArray = npt.NDArray[np.float64]
@@ -211,8 +211,8 @@ class CoverageSolver:
         return budget.Estimate(one.seconds * n_tx, f"{n_tx} transmitter(s): {one.work}")
 
     def __call__(self, scene, transmitters: npt.ArrayLike, grid: Grid | npt.ArrayLike,
-                 frequency_hz: float, progress: Callable[[float], None] | None = None
-                 ) -> CoverageMap:
+                 frequency_hz: float, progress: Callable[[float], None] | None = None,
+                 transmitter_names: list[str] | None = None) -> CoverageMap:
         """The coverage map of ``transmitters`` over ``grid`` at ``frequency_hz``.
 
         Parameters
@@ -228,6 +228,9 @@ class CoverageSolver:
             Carrier frequency [Hz].
         progress : callable, optional
             ``progress(fraction)`` as tiles complete.
+        transmitter_names : list of str, optional
+            Names of the transmitters in the warnings (a transmitter inside a closed
+            object, below the floor or outside the footprint; default their indices).
         """
         if not isinstance(grid, Grid):
             if isinstance(frequency_hz, Grid) or np.ndim(grid) == 0:
@@ -263,7 +266,7 @@ class CoverageSolver:
             mask = (inside_closed_bodies(scene, grid.points) if self.mask_buildings
                     else np.zeros(grid.num_cells, dtype=bool))
         acc = _Layers(n_tx, n_cells, paths.max_depth)
-        warnings: set[str] = set()
+        warnings: set[str] = set(device_warnings(scene, txs, "transmitter", transmitter_names))
         stats: dict[str, float] = {}
         timings = {"tree_s": 0.0, "trace_and_field_s": 0.0}
         candidates = []

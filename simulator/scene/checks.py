@@ -44,6 +44,21 @@ def below_open_floor(scene, points: FloatArray) -> npt.NDArray[np.bool_]:
     return below
 
 
+def under_roof_inside(scene, points: FloatArray) -> npt.NDArray[np.bool_]:
+    """Whether each point lies inside an open-bottomed building: the first surface
+    above it is seen from behind (an outward roof, not of a closed patch) and there is
+    a surface below it (city meshes such as Sionna's etoile and munich model buildings
+    as walls and roofs standing on the ground, with no floor)."""
+    up = scene.raycaster.intersect(points, np.broadcast_to([0.0, 0.0, 1.0], points.shape))
+    down = scene.raycaster.intersect(points, np.broadcast_to([0.0, 0.0, -1.0], points.shape))
+    inside = np.zeros(len(points), dtype=bool)
+    h = np.flatnonzero(up.hit & down.hit)
+    tri = up.triangle[h]
+    normals = scene.faces.normal[scene.faces.triangle_face[tri]]
+    inside[h] = ~scene.triangle_closed[tri] & (normals[:, 2] > 0)
+    return inside
+
+
 def outside_footprint(scene, points: FloatArray, slack: float = 1e-3) -> npt.NDArray[np.bool_]:
     """Whether each point lies outside the scene's bounding box in x or y (by more than
     ``slack`` times the scene size)."""
@@ -71,6 +86,9 @@ def device_warnings(scene, points: npt.ArrayLike, role: str = "receiver",
     out = []
     checks = ((inside_closed_bodies(scene, pts), "inside a closed object (a building?): it "
                                                  "gets no path unless transmissions are allowed"),
+              (under_roof_inside(scene, pts), "under a roof seen from inside (inside a "
+                                               "building?): it gets no path unless "
+                                               "transmissions are allowed"),
               (below_open_floor(scene, pts), "below the floor"),
               (outside_footprint(scene, pts), "outside the scene's footprint"))
     for mask, what in checks:
