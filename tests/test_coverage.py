@@ -87,6 +87,26 @@ def test_inside_closed_bodies():
     np.testing.assert_array_equal(inside_closed_bodies(scene, pts), [True, False, False, False])
 
 
+def test_a_transmitter_inside_an_open_bottomed_building_is_warned_of():
+    """City meshes (Sionna's etoile, munich) have buildings of walls and roofs on the
+    ground, with no floor: a transmitter under such a roof is inside a building."""
+    objs = [MeshObject("ground", *quad_mesh(np.array([[-30, -30, 0], [30, -30, 0], [30, 30, 0],
+                                                       [-30, 30, 0]], float)),
+                       get_material("itu_concrete")),
+            MeshObject("house", *box_mesh(np.array([-5.0, -5.0, 0.0]), np.array([5.0, 5.0, 8.0]),
+                                          sides=("west", "east", "south", "north", "ceiling")),
+                       get_material("itu_brick"))]
+    scene = build_scene("house", objs)
+    grid = plane_grid([-20.0, -20.0, 20.0, 20.0], 1.5, 4.0)
+    inside = CoverageSolver(max_num_reflections=1)(scene, [[0.0, 0.0, 3.0]], grid, F,
+                                                   transmitter_names=["roomtx"])
+    assert any("roomtx" in w and "under a roof seen from inside" in w
+               for w in inside.metadata["warnings"])
+    for p in ([10.0, 0.0, 3.0], [0.0, 0.0, 12.0]):        # in the street, above the roof
+        out = CoverageSolver(max_num_reflections=1)(scene, [p], grid, F)
+        assert not any("inside" in w for w in out.metadata["warnings"])
+
+
 def test_several_transmitters_best_server_and_sinr():
     # far-away plate only: pure free space between the transmitters and the points
     v, t = quad_mesh(np.array([[900, 900, 0], [901, 900, 0], [901, 901, 0], [900, 901, 0]], float))
