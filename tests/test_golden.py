@@ -99,9 +99,10 @@ def _stable(doc):
     return doc
 
 
-ADDED_METADATA = ("plan", "errors", "max_depth")
+ADDED_METADATA = ("plan", "errors", "max_depth", "trees")
 """Metadata added since the golden files (the planner's record and the error estimates,
-issue 20; tested in tests/test_plan.py), dropped before the comparison."""
+issue 20, tested in tests/test_plan.py; the trees' pruning counts, issue 17, tested in
+tests/test_root_visibility.py), dropped before the comparison."""
 
 
 def _as_before(meta: dict, golden: dict) -> dict:

@@ -103,3 +103,20 @@ def test_same_root_nodes_on_city_cut_outs(name):
     ])
     pts[:, :2] = np.clip(pts[:, :2], lo[:2] + 5, hi[:2] - 5) + rng.uniform(-1, 1, (len(pts), 2))
     assert _compare(scene, pts) > 0
+
+
+def test_the_map_says_how_the_root_was_decided():
+    from raypath.simulator.coverage.grid import plane_grid
+    from raypath.simulator.coverage.solver import CoverageSolver
+    from raypath.simulator.coverage.tree import clear_path_trees
+
+    clear_path_trees()
+    scene = load_scene("street_canyon")
+    grid = plane_grid([-40.0, -20.0, 40.0, 20.0], 1.5, 4.0)
+    cmap = CoverageSolver(max_num_reflections=2, pruning="visible", cell_average="area")(
+        scene, [[-30.0, 0.0, 10.0]], grid, 3.5e9)
+    (tree,) = cmap.metadata["trees"]
+    assert tree["root_lit_faces"] > 0 and tree["root_unseen_faces"] > 0
+    assert tree["root_lit_faces"] + tree["root_unseen_faces"] + tree["root_exact_nodes"] <= \
+        len(scene.faces)
+    assert tree["tree_s"] > 0

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
@@ -87,6 +88,18 @@ class Pieces:
     count: IntArray
     face: IntArray
     face_start: IntArray
+
+    @cached_property
+    def sphere(self) -> FloatArray:
+        """(Q, 4): a bounding sphere of each piece, centre [m] and radius [m] (the
+        clipping kernel rejects a piece wholly outside one plane by it)."""
+        live = np.arange(self.verts.shape[1])[None] < self.count[:, None]
+        centre = 0.5 * (np.where(live[..., None], self.verts, np.inf).min(axis=1)
+                        + np.where(live[..., None], self.verts, -np.inf).max(axis=1))
+        r = np.where(live, np.linalg.norm(self.verts - centre[:, None], axis=2), 0.0).max(
+            axis=1) if len(self.verts) else np.zeros(0)
+        # slack for the rounding of the maps and planes (unit to ~1e-16)
+        return np.ascontiguousarray(np.c_[centre, r + 1e-9 * (np.abs(centre).max(axis=1) + r)])
 
     @classmethod
     def from_geometry(cls, geometry) -> "Pieces":
@@ -134,14 +147,16 @@ def _area3(poly: FloatArray, normal: FloatArray) -> float:
 
 # ------------------------------------------------------------------ kernels
 @jit
-def _clip_project(verts, count, job_piece, job_set, set_a, set_b, set_planes, set_nplanes,
-                  set_apex, height, out, out_count):
+def _clip_project(verts, count, sphere, job_piece, job_set, set_a, set_b, set_planes,
+                  set_nplanes, set_apex, height, out, out_count):
     """Unfold, clip and project pieces: job ``n`` maps piece ``job_piece[n]`` by
     ``x -> A x + b`` of set ``job_set[n]``, keeps the part with ``p . x > d`` for each of
     the set's planes ``(p, d)``, and projects it from the set's apex onto ``z = height``
     (2-D, ``out_count[n]`` vertices; 0 when fewer than 3 are left). The vertices of
     the polygons left are written one after the other to the rows of ``out`` (M, 2),
-    in job order; returns how many rows were written."""
+    in job order; returns how many rows were written. A piece whose bounding sphere
+    (``sphere``; the maps are isometries and the plane normals unit) lies wholly
+    outside one plane is rejected before it is mapped."""
     cap = verts.shape[1] + set_planes.shape[1] + 1
     cur = np.empty((cap, 3))
     nxt = np.empty((cap, 3))
@@ -150,6 +165,21 @@ def _clip_project(verts, count, job_piece, job_set, set_a, set_b, set_planes, se
     for n in range(job_piece.shape[0]):
         q = job_piece[n]
         s = job_set[n]
+        out_count[n] = 0
+        c0 = (set_a[s, 0, 0] * sphere[q, 0] + set_a[s, 0, 1] * sphere[q, 1]
+              + set_a[s, 0, 2] * sphere[q, 2] + set_b[s, 0])
+        c1 = (set_a[s, 1, 0] * sphere[q, 0] + set_a[s, 1, 1] * sphere[q, 1]
+              + set_a[s, 1, 2] * sphere[q, 2] + set_b[s, 1])
+        c2 = (set_a[s, 2, 0] * sphere[q, 0] + set_a[s, 2, 1] * sphere[q, 1]
+              + set_a[s, 2, 2] * sphere[q, 2] + set_b[s, 2])
+        outside = False
+        for p in range(set_nplanes[s]):
+            if (set_planes[s, p, 0] * c0 + set_planes[s, p, 1] * c1 + set_planes[s, p, 2] * c2
+                    - set_planes[s, p, 3]) < -sphere[q, 3]:
+                outside = True
+                break
+        if outside:
+            continue
         m = count[q]
         for v in range(m):
             for c in range(3):
@@ -666,9 +696,10 @@ def _run_jobs(pieces: Pieces, job_piece, job_set, set_a, set_b, planes, nplanes,
         return np.zeros((0, 2)), cnt
     bound = int(np.sum(pieces.count[job_piece] + nplanes[job_set]))
     out = np.empty((bound, 2))          # an upper bound; only the rows written are touched
-    n = use(_clip_project)(pieces.verts, pieces.count, job_piece.astype(np.int64),
-                           job_set.astype(np.int64), np.ascontiguousarray(set_a),
-                           np.ascontiguousarray(set_b), np.ascontiguousarray(planes),
+    n = use(_clip_project)(pieces.verts, pieces.count, pieces.sphere,
+                           job_piece.astype(np.int64), job_set.astype(np.int64),
+                           np.ascontiguousarray(set_a), np.ascontiguousarray(set_b),
+                           np.ascontiguousarray(planes),
                            nplanes.astype(np.int64), np.ascontiguousarray(apex), float(height),
                            out, cnt)
     return out[:n].copy(), cnt

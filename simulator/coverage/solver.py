@@ -270,6 +270,7 @@ class CoverageSolver:
         stats: dict[str, float] = {}
         timings = {"tree_s": 0.0, "trace_and_field_s": 0.0}
         candidates = []
+        tree_stats: list[dict] = []
         for t, tx in enumerate(txs):
             t1 = time.perf_counter()
             def cost_check(level_sizes: list, factor: float) -> None:
@@ -278,6 +279,7 @@ class CoverageSolver:
             tree = path_tree(scene, tx, paths, pruning, cost_check,
                              wedges=plan.uses("wedges"))
             candidates.append(tree.num_candidates)
+            tree_stats.append(dict(tree.stats, tree_s=tree.seconds))
             cost_check(tree.level_sizes, 1.0)
             t2 = time.perf_counter()
             timings["tree_s"] += t2 - t1
@@ -307,7 +309,8 @@ class CoverageSolver:
         meta = {"solver": self.settings(), "pruning_used": pruning, "scene": scene.name,
                 "scene_hash": scene.content_hash, "frequency_hz": f, "cells": n_cells,
                 "masked_cells": int(mask.sum()), "mechanisms": _mechanisms(paths),
-                "candidates_per_transmitter": candidates, "stats": stats, "timings": timings,
+                "candidates_per_transmitter": candidates, "trees": tree_stats,
+                "stats": stats, "timings": timings,
                 "seconds": time.perf_counter() - t0, "warnings": sorted(warnings),
                 "plan": plan.as_dict(), "timings_s": stages.as_dict()}
         cmap = acc.finish(grid, f, txs, mask, self.tx_power_dbm, self.noise_dbm, meta)

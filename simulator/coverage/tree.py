@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -49,6 +49,10 @@ class PathTree:
     pruning: str
     seconds: float
     wedges: "diffraction.WedgeArrays | None" = None
+    stats: dict = field(default_factory=dict)
+    """How the tree was pruned: the root visibility's counts (``root_lit_faces``,
+    ``root_unseen_faces``, ``root_exact_nodes``, ``root_visibility_s``) when the
+    generator decides the transmitter's visible faces."""
 
     @property
     def offsets(self) -> IntArray:
@@ -83,6 +87,7 @@ def path_tree(scene, transmitter: npt.ArrayLike, solver: PathSolver, pruning: st
     t0 = time.perf_counter()
     geometry = FaceGeometry.from_scene(scene, wedges=wedges or bool(solver.max_num_diffractions))
     groups = []
+    stats: dict = {}
     if solver.max_depth > 0 and len(geometry):
         gen = get_generator(pruning)
         gen = gen.for_scene(scene) if hasattr(gen, "for_scene") else gen
@@ -96,8 +101,9 @@ def path_tree(scene, transmitter: npt.ArrayLike, solver: PathSolver, pruning: st
                 groups.append((g.faces, g.types, candidate_images(geometry, tx, g.faces, g.types)))
             if len(d):
                 groups.append((d.faces, d.types, None))
+        stats = dict(getattr(gen, "root_stats", {}))
     wedges = diffraction.WedgeArrays.from_scene(scene) if solver.max_num_diffractions else None
-    tree = PathTree(geometry, tuple(groups), pruning, time.perf_counter() - t0, wedges)
+    tree = PathTree(geometry, tuple(groups), pruning, time.perf_counter() - t0, wedges, stats)
     _TREES[key] = tree
     while len(_TREES) > TREE_CACHE_SIZE:
         _TREES.popitem(last=False)
