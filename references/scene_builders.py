@@ -78,3 +78,24 @@ def cut_out(scene, lo, hi, name: str | None = None):
         mat = scene.materials[int(scene.triangle_material[inside & (scene.triangle_object == k)][0])]
         objs.append(MeshObject(obj, scene.vertices[used], local.reshape(-1, 3), mat))
     return build_scene(name or f"{scene.name}_cut", objs)
+
+
+def tiled(scene, nx: int, ny: int, name: str | None = None):
+    """``nx`` x ``ny`` copies of ``scene`` side by side in x and y (each shifted by the
+    scene's footprint): a synthetic city of ``nx ny`` times the triangles."""
+    lo, hi = scene.bounds
+    step = hi[:2] - lo[:2]
+    objs = []
+    for i in range(nx):
+        for j in range(ny):
+            shift = np.array([i * step[0], j * step[1], 0.0])
+            for k, obj in enumerate(scene.object_names):
+                sel = scene.triangle_object == k
+                tris = scene.triangles[sel]
+                if not len(tris):
+                    continue
+                used, local = np.unique(tris, return_inverse=True)
+                mat = scene.materials[int(scene.triangle_material[sel][0])]
+                objs.append(MeshObject(f"{obj}_{i}_{j}", scene.vertices[used] + shift,
+                                       local.reshape(-1, 3), mat))
+    return build_scene(name or f"{scene.name}_{nx}x{ny}", objs)
