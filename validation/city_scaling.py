@@ -15,8 +15,8 @@ Series:
   (38,936), and etoile tiled 4 x 2 (104,784), depth 1, about 1e4 cells over the
   footprint;
 - cells: etoile, depth 1, 1e4 / 1e5 / 1e6 cells;
-- depth: the street canyon, depth 1-4, and etoile, depth 1-3 (a tree over the
-  candidate limit is reported as such).
+- depth: the street canyon, depth 1-4, and etoile, depth 1-2 (depth 3 on etoile grows
+  the tree by about 30x again: see validation/README.md).
 
 Usage: .venv/bin/python validation/city_scaling.py [--series triangles,cells,depth]
 Writes validation/out/city_scaling.json.
@@ -46,7 +46,7 @@ SERIES = {
                   ("sionna:munich", 1, 1e4), ("etoile_4x2", 1, 1e4)],
     "cells": [("sionna:etoile", 1, 1e4), ("sionna:etoile", 1, 1e5), ("sionna:etoile", 1, 1e6)],
     "depth": [("street_canyon", d, 1e4) for d in (1, 2, 3, 4)]
-    + [("sionna:etoile", d, 1e4) for d in (1, 2, 3)],
+    + [("sionna:etoile", d, 1e4) for d in (1, 2)],
 }
 
 

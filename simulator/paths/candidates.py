@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Callable, Protocol
@@ -93,6 +94,11 @@ def _wedge_arrays(w) -> dict:
             "wedge_frame": np.stack([w.n0, w.nn, w.t0, w.tn], axis=1)}
 
 
+GEOMETRY_CACHE_SIZE = 4
+"""Face geometries kept in memory (:meth:`FaceGeometry.from_scene`)."""
+_GEOMETRIES: "OrderedDict[tuple, FaceGeometry]" = OrderedDict()
+
+
 @dataclass(frozen=True, eq=False)
 class FaceGeometry:
     """Per-face arrays the image method needs (frequency-free, from ``Scene.faces``).
@@ -134,7 +140,22 @@ class FaceGeometry:
     @classmethod
     def from_scene(cls, scene, wedges: bool = True) -> "FaceGeometry":
         """The scene's face arrays; with ``wedges=False`` no wedge is extracted (a
-        request without diffraction and without the visibility graph needs none)."""
+        request without diffraction and without the visibility graph needs none).
+        The last :data:`GEOMETRY_CACHE_SIZE` are kept by scene content (a city's take
+        seconds to build, and every new transmitter needs them)."""
+        key = (scene.content_hash, bool(wedges))
+        hit = _GEOMETRIES.get(key)
+        if hit is not None:
+            _GEOMETRIES.move_to_end(key)
+            return hit
+        geometry = cls._build(scene, wedges)
+        _GEOMETRIES[key] = geometry
+        while len(_GEOMETRIES) > GEOMETRY_CACHE_SIZE:
+            _GEOMETRIES.popitem(last=False)
+        return geometry
+
+    @classmethod
+    def _build(cls, scene, wedges: bool) -> "FaceGeometry":
         faces, v, t = scene.faces, scene.vertices, scene.triangles
         n_faces = len(faces)
         kmax = max((len(x) for x in faces.triangles), default=1)
