@@ -120,3 +120,27 @@ def test_the_map_says_how_the_root_was_decided():
     assert tree["root_lit_faces"] + tree["root_unseen_faces"] + tree["root_exact_nodes"] <= \
         len(scene.faces)
     assert tree["tree_s"] > 0
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_grown_shadows_are_the_mitred_offsets(compiled):
+    """Shadows grow by SEEN_GAP before they are subtracted: a unit square (either
+    orientation, with a repeated vertex) by d becomes the square of side 1 + 2 d; a
+    needle-sharp triangle's tip moves out by at most MITRE_LIMIT d."""
+    from raypath.simulator.coverage import lit_regions as lr
+
+    sq = [[0, 0], [1, 0], [1, 0], [1, 1], [0, 1]]
+    needle = [[0, 0], [10, 0.001], [0, 0.002]]
+    xy = np.array(sq + sq[::-1] + needle, float)
+    start = np.array([0, 5, 10])
+    count = np.array([5, 5, 3])
+    out = np.empty_like(xy)
+    kernel = lr._grow_convex if compiled else lr._grow_convex.py_func
+    d = 1e-3
+    kernel(xy, start, count, d, out)
+    for r in range(2):
+        ring = out[start[r]:start[r] + count[r]]
+        np.testing.assert_allclose(ring.min(axis=0), [-d, -d], atol=1e-15)
+        np.testing.assert_allclose(ring.max(axis=0), [1 + d, 1 + d], atol=1e-15)
+    tip = out[11]
+    assert 0 < tip[0] - 10 <= lr.MITRE_LIMIT * d + 1e-12

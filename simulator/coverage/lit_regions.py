@@ -1262,6 +1262,26 @@ MITRE_LIMIT = 10.0
 
 
 @jit
+def _edge_normal(xy, a, m, v, direction, orient):
+    """Outward unit normal of the first edge of non-zero length of ring
+    ``xy[a:a + m]`` (orientation sign ``orient``) that ends at vertex ``v``
+    (``direction = -1``, scanning back) or starts there (``+1``, scanning on)."""
+    for k in range(m - 1):
+        if direction < 0:
+            i0 = a + (v - 1 - k + 2 * m) % m
+            i1 = a + (v - k + 2 * m) % m
+        else:
+            i0 = a + (v + k) % m
+            i1 = a + (v + k + 1) % m
+        ex = xy[i1, 0] - xy[i0, 0]
+        ey = xy[i1, 1] - xy[i0, 1]
+        ln = np.sqrt(ex * ex + ey * ey)
+        if ln > 0.0:
+            return orient * ey / ln, -orient * ex / ln
+    return 0.0, 0.0
+
+
+@jit
 def _grow_convex(xy, start, count, delta, out):
     """Each convex ring ``xy[start[r]:start[r] + count[r]]`` with its edges moved out by
     ``delta`` (mitred corners, at most :data:`MITRE_LIMIT` ``delta`` out; zero-length
@@ -1278,30 +1298,8 @@ def _grow_convex(xy, start, count, delta, out):
         for v in range(m):
             p = a + v
             # outward normals of the edges before and after vertex v (skipping zero edges)
-            nx0 = 0.0
-            ny0 = 0.0
-            for k in range(1, m):
-                i0 = a + (v - k + m) % m
-                i1 = a + (v - k + 1 + m) % m
-                ex = xy[i1, 0] - xy[i0, 0]
-                ey = xy[i1, 1] - xy[i0, 1]
-                ln = np.sqrt(ex * ex + ey * ey)
-                if ln > 0.0:
-                    nx0 = orient * ey / ln
-                    ny0 = -orient * ex / ln
-                    break
-            nx1 = 0.0
-            ny1 = 0.0
-            for k in range(m - 1):
-                i0 = a + (v + k) % m
-                i1 = a + (v + k + 1) % m
-                ex = xy[i1, 0] - xy[i0, 0]
-                ey = xy[i1, 1] - xy[i0, 1]
-                ln = np.sqrt(ex * ex + ey * ey)
-                if ln > 0.0:
-                    nx1 = orient * ey / ln
-                    ny1 = -orient * ex / ln
-                    break
+            nx0, ny0 = _edge_normal(xy, a, m, v, -1, orient)
+            nx1, ny1 = _edge_normal(xy, a, m, v, 1, orient)
             c = 1.0 + nx0 * nx1 + ny0 * ny1
             bx = nx0 + nx1
             by = ny0 + ny1
