@@ -18,12 +18,18 @@ from raypath.visibility.graph import GraphOptions
 
 class VisibleRootPruned:
     """Beam pruning with the transmitter's exact visibility at the root, per scene
-    (:class:`~raypath.simulator.paths.graph_pruning.RootVisibleBeam`)."""
+    (:class:`~raypath.simulator.paths.graph_pruning.RootVisibleBeam`). The generator of
+    the last scene is kept: its visibility scene and node samples take seconds on a
+    city, and every new transmitter reuses them."""
 
     name = "visible"
+    _last: "tuple[str, RootVisibleBeam] | None" = None
 
     def for_scene(self, scene) -> CandidateGenerator:
-        return RootVisibleBeam(scene)
+        last = VisibleRootPruned._last
+        if last is None or last[0] != scene.content_hash:
+            VisibleRootPruned._last = last = (scene.content_hash, RootVisibleBeam(scene))
+        return last[1]
 
     def generate(self, *args, **kwargs):
         raise RaypathError("visible pruning needs the scene: call for_scene(scene) first")
