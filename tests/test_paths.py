@@ -322,7 +322,7 @@ def test_small_batches_give_the_same_paths(monkeypatch):
     scene = load_scene("sionna:simple_street_canyon")
     rx = np.array([[30.0, 5.0, 1.5], [-40.0, -3.0, 2.0], [20.0, 30.0, 1.5], [5.0, -20.0, 1.5]])
     ref = PathSolver(3, 1, 3)(scene, [0, 0, 10], rx, F)
-    monkeypatch.setattr(cand, "PARENT_CHUNK", 500)
+    monkeypatch.setattr(cand, "APERTURE_CHUNK", 7)
     monkeypatch.setattr(paths_mod, "BEAM_CHUNK", 37)
     small = PathSolver(3, 1, 3)(scene, [0, 0, 10], rx, F)
     np.testing.assert_array_equal(ref.primitives, small.primitives)

@@ -43,6 +43,7 @@ import numpy.typing as npt
 
 from raypath.simulator.errors import RaypathError
 from raypath.simulator.interactions import InteractionType
+from raypath.visibility.compiled import jit, use
 
 IntArray = npt.NDArray[np.int64]
 FloatArray = npt.NDArray[np.float64]
@@ -50,8 +51,8 @@ FloatArray = npt.NDArray[np.float64]
 
 BEAM_TOLERANCE = 1e-7
 """A face is outside a beam only if outside by more than this fraction of the scene size."""
-PARENT_CHUNK = 1 << 22
-"""Parent x face-hull-vertex entries per beam-pruning batch; bounds memory."""
+APERTURE_CHUNK = 1 << 15
+"""Parents whose aperture planes the beam test holds at once (bounds memory)."""
 MAX_CANDIDATES = int(os.environ.get("RAYPATH_MAX_CANDIDATES", 50_000_000))
 """Refuse to enumerate more candidate sequences than this (raise, never truncate); about
 100 bytes each at depth 3 (set with the RAYPATH_MAX_CANDIDATES environment variable)."""
@@ -194,6 +195,17 @@ class FaceGeometry:
         return free.any(axis=1)
 
     @cached_property
+    def hull_count(self) -> IntArray:
+        """(F,): vertices of each face's hull before its padding (repeats of the last)."""
+        return _unpadded_counts(self.hull)
+
+    @cached_property
+    def node_hull_count(self) -> IntArray:
+        """(F + W,): :attr:`hull_count`, then the wedges' vertex counts (2, or 1 when
+        the hull rows are narrower)."""
+        return _unpadded_counts(self.node_hull)
+
+    @cached_property
     def node_hull(self) -> FloatArray:
         """(F + W, m, 3): face hulls, then each wedge's two end points padded by repetition."""
         m = self.hull.shape[1]
@@ -283,6 +295,16 @@ class CandidateGenerator(Protocol):
                  max_num_transmissions: int, max_depth: int) -> list[CandidateGroup]:
         """Candidate groups of lengths 1 .. max_depth (index 0 holds length 1)."""
         ...
+
+
+def _unpadded_counts(rows: FloatArray) -> IntArray:
+    """(N,): per row of points (N, m, 3) padded by repeating its last point, the points
+    before the padding."""
+    if not len(rows):
+        return np.zeros(0, np.int64)
+    same = np.all(rows == rows[:, -1:], axis=2)            # (N, m): equal to the last
+    trailing = np.cumprod(same[:, ::-1], axis=1).sum(axis=1)
+    return np.ascontiguousarray(rows.shape[1] - trailing + 1, dtype=np.int64)
 
 
 def _reflect(points: FloatArray, normal: FloatArray, offset: FloatArray) -> FloatArray:
@@ -489,24 +511,26 @@ class BeamPruned(_TreeExpansion):
         if not len(has):
             return keep
         # The tests depend on the parent (aperture face, image) and the child's hull only:
-        # evaluate them once per parent against every node's hull vertices (matrix products).
-        n_nodes = n_faces if child.max() < n_faces else n_faces + geometry.num_wedges
-        hull = geometry.hull if n_nodes == n_faces else geometry.node_hull
-        m_v = hull.shape[1]
-        verts = hull.reshape(-1, 3)                                        # (N * m_v, 3)
-        step = max(1, PARENT_CHUNK // max(n_nodes * m_v, 1))
-        order = np.argsort(parent[has], kind="stable")
-        has = has[order]
-        bounds = np.searchsorted(parent[has], np.arange(0, len(images) + step, step))
-        for k, p0 in enumerate(range(0, len(images), step)):
+        # the aperture's planes once per parent, then each (parent, child) pair in a
+        # compiled loop over the child's own hull vertices (early exits).
+        hull = geometry.node_hull if child.max() >= n_faces else geometry.hull
+        counts = geometry.node_hull_count if child.max() >= n_faces else geometry.hull_count
+        hull = np.ascontiguousarray(hull)
+        has = has[np.argsort(parent[has], kind="stable")]
+        bounds = np.searchsorted(parent[has], np.arange(0, len(images) + APERTURE_CHUNK,
+                                                        APERTURE_CHUNK))
+        for k, p0 in enumerate(range(0, len(images), APERTURE_CHUNK)):
             rows = has[bounds[k]:bounds[k + 1]]
             if not len(rows):
                 continue
-            ok_p = aperture[p0:p0 + step]
-            a = np.where(ok_p, last_face[p0:p0 + step], 0)
-            img = np.where(ok_p[:, None], images[p0:p0 + step], 0.0)
-            out = self._outside(geometry, a, img, verts, n_nodes, m_v, tol)  # (U, N)
-            keep[rows] = ~out[parent[rows] - p0, child[rows]]
+            ok_p = aperture[p0:p0 + APERTURE_CHUNK]
+            a = np.where(ok_p, last_face[p0:p0 + APERTURE_CHUNK], 0)
+            img = np.where(ok_p[:, None], images[p0:p0 + APERTURE_CHUNK], 0.0)
+            planes, nplanes = self._aperture_planes(geometry, a, img)
+            out = np.empty(len(rows), dtype=np.bool_)
+            use(_outside_pairs)(planes, nplanes, (parent[rows] - p0).astype(np.int64),
+                                child[rows].astype(np.int64), hull, counts, float(tol), out)
+            keep[rows] = ~out
         return keep
 
     @staticmethod
@@ -533,13 +557,14 @@ class BeamPruned(_TreeExpansion):
         return keep
 
     @staticmethod
-    def _outside(geometry: FaceGeometry, a: IntArray, img: FloatArray, verts: FloatArray,
-                 n_faces: int, m_v: int, tol: float) -> npt.NDArray[np.bool_]:
-        """(U, F): face entirely on the image's side of the aperture, or outside its cone."""
+    def _aperture_planes(geometry: FaceGeometry, a: IntArray, img: FloatArray
+                         ) -> tuple[FloatArray, IntArray]:
+        """Per parent (U,): the half-spaces ``n . x - d > t`` (U, 1 + m, 5) whose
+        complement a child must leave no vertex in: the image's side of the aperture
+        face ``a`` (``t = tol``), then the cone from the image through each edge of the
+        aperture's hull (``t = -tol |n|``, column 4 holding ``|n|``), with their count."""
         n_a = geometry.normal[a]
         side = np.sign(np.einsum("ij,ij->i", img, n_a) - geometry.offset[a])
-        h = side[:, None] * (n_a @ verts.T - geometry.offset[a][:, None])  # (U, F * m_v)
-        out = np.all(h.reshape(len(a), n_faces, m_v) > tol, axis=2)
         ap = geometry.hull[a]                                              # (U, m, 3)
         e0 = ap - img[:, None, :]
         e1 = np.roll(ap, -1, axis=1) - img[:, None, :]
@@ -547,12 +572,50 @@ class BeamPruned(_TreeExpansion):
         centre = ap.mean(axis=1) - img
         side_n *= np.sign(np.einsum("kmi,ki->km", side_n, centre))[..., None]
         norm = np.linalg.norm(side_n, axis=-1)                              # (U, m)
-        offset = np.einsum("kmi,ki->km", side_n, img)
-        for e in range(ap.shape[1]):
-            proj = side_n[:, e] @ verts.T - offset[:, e, None]              # (U, F * m_v)
-            out |= np.all(proj.reshape(len(a), n_faces, m_v) < -tol * norm[:, e, None, None],
-                          axis=2) & (norm[:, e, None] > 0)
-        return out
+        m = ap.shape[1]
+        planes = np.zeros((len(a), 1 + m, 5))
+        planes[:, 0, :3] = side[:, None] * n_a
+        planes[:, 0, 3] = side * geometry.offset[a]
+        planes[:, 0, 4] = -1.0                     # marks the aperture plane (beyond: > tol)
+        live = norm > 0                             # padded hull vertices give no edge
+        nplanes = 1 + live.sum(axis=1)
+        order = np.argsort(~live, axis=1, kind="stable")
+        sn = np.take_along_axis(side_n, order[..., None], axis=1)
+        nm = np.take_along_axis(norm, order, axis=1)
+        planes[:, 1:, :3] = sn
+        planes[:, 1:, 3] = np.einsum("kmi,ki->km", sn, img)
+        planes[:, 1:, 4] = nm
+        return np.ascontiguousarray(planes), nplanes.astype(np.int64)
+
+
+@jit
+def _outside_pairs(planes, nplanes, parent, child, hull, counts, tol, out):
+    """Kernel of :meth:`BeamPruned.keep`: ``out[r]`` whether child ``child[r]`` lies
+    entirely beyond the aperture of parent ``parent[r]`` (every hull vertex more than
+    ``tol`` on the image's side of the aperture plane) or entirely outside one plane of
+    its cone (every vertex beyond ``tol |n|``), from :meth:`BeamPruned._aperture_planes`."""
+    for r in range(parent.shape[0]):
+        p = parent[r]
+        c = child[r]
+        m = counts[c]
+        result = False
+        for k in range(nplanes[p]):
+            nx = planes[p, k, 0]
+            ny = planes[p, k, 1]
+            nz = planes[p, k, 2]
+            d = planes[p, k, 3]
+            beyond = planes[p, k, 4] < 0.0
+            limit = tol if beyond else -tol * planes[p, k, 4]
+            every = True
+            for v in range(m):
+                h = nx * hull[c, v, 0] + ny * hull[c, v, 1] + nz * hull[c, v, 2] - d
+                if (beyond and not h > limit) or (not beyond and not h < limit):
+                    every = False
+                    break
+            if every:
+                result = True
+                break
+        out[r] = result
 
 
 def projected_levels(last_level: int, growth: float, levels: int) -> list[float]:
