@@ -7,7 +7,8 @@ Setup: the whole footprint in 4 m cells at 1.5 m (213 x 169 cells, the grids of 
 tools are the same), 3.5 GHz, specular reflections up to depth 2 (no refraction, no
 diffraction on either side), ``CoverageSolver(max_num_reflections=2,
 cell_average="area", sub_samples=4, mask_buildings=False)``; three transmitters: one
-above the roofs and two in streets (references/city_positions.py, seed 3). RMSE [dB]
+10 m above the highest roof and two small cells 6 m up in streets
+(references/city_positions.py, seed 3). RMSE [dB]
 over the cells where both maps have signal, against Sionna's 1e8-ray map (seed 1).
 
 Usage: .venv/bin/python validation/city_vs_sionna.py [--workers 1]
@@ -40,6 +41,7 @@ from references.city_positions import city_positions  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out"
 CELL, HEIGHT, DEPTH = 4.0, 1.5, 2
+STREET_TX_M = 6.0
 RAYS = [10 ** 6, 10 ** 7, 10 ** 8]
 
 
@@ -47,16 +49,20 @@ def setups(scene) -> list[dict]:
     lo, hi = scene.bounds
     size = [CELL * np.floor((hi[0] - lo[0]) / CELL), CELL * np.floor((hi[1] - lo[1]) / CELL)]
     centre = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), HEIGHT]
+    # small cells on lamp posts, 6 m up (at the grid height the direct rays would run in
+    # the measurement plane, which Sionna's radio map never records)
     streets = [p for kind, p in city_positions(scene, 8, 3) if kind == "street"][:2]
-    txs = [[centre[0], centre[1], hi[2] + 10.0]] + [p.tolist() for p in streets]
+    txs = [[centre[0], centre[1], hi[2] + 10.0]] + [[p[0], p[1], STREET_TX_M] for p in streets]
     return [{"tx": [float(v) for v in tx], "center": [float(v) for v in centre],
              "size": [float(v) for v in size], "cell": CELL} for tx in txs]
 
 
-def main(workers: int = 1) -> list[dict]:
+def main(workers: int = 1, only: list[int] | None = None) -> list[dict]:
     scene = load_scene("sionna:etoile")
     rows = []
-    for setup in setups(scene):
+    for k, setup in enumerate(setups(scene)):
+        if only and k not in only:
+            continue
         cx, cy, _ = setup["center"]
         sx, sy = setup["size"]
         grid = plane_grid([cx - sx / 2, cy - sy / 2, cx + sx / 2, cy + sy / 2], HEIGHT, CELL)
@@ -88,11 +94,17 @@ def main(workers: int = 1) -> list[dict]:
         print(json.dumps(row), flush=True)
         rows.append(row)
     OUT.mkdir(exist_ok=True)
-    (OUT / "city_vs_sionna.json").write_text(json.dumps(rows, indent=1))
+    path = OUT / "city_vs_sionna.json"
+    old = json.loads(path.read_text()) if path.exists() and only else []
+    done = {tuple(r["tx"]) for r in rows}
+    rows = [r for r in old if tuple(r["tx"]) not in done] + rows
+    path.write_text(json.dumps(rows, indent=1))
     return rows
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--workers", type=int, default=1)
-    main(ap.parse_args().workers)
+    ap.add_argument("--only", type=int, nargs="*", help="indices of the transmitters to run")
+    args = ap.parse_args()
+    main(args.workers, args.only)
