@@ -5,7 +5,10 @@ Starts a real server on 127.0.0.1 (as the tests do), warms it up, then measures:
 - how many small coverage jobs (street canyon, 5 m cells, depth 1) per minute the
   default worker pool finishes, from submission to the last `done`.
 
+With ``--etoile``: one coverage job on Sionna's etoile end to end (:func:`etoile_job`).
+
 Usage: .venv/bin/python validation/api_latency.py [N_REQUESTS] [N_JOBS] [WORKERS]
+       .venv/bin/python validation/api_latency.py --etoile
 """
 
 from __future__ import annotations
@@ -26,6 +29,39 @@ PATHS = {"scene": "street_canyon", "tx": [-60.0, 0.0, 8.0],
          "max_reflections": 2}
 COVERAGE = {"scene": "street_canyon", "tx": [-60.0, 0.0, 8.0], "frequency_hz": 3.5e9,
             "cell_m": 5.0, "max_reflections": 1}
+
+
+ETOILE = {"scene": "sionna:etoile", "tx": [0.0, 0.0, 60.0], "frequency_hz": 3.5e9,
+          "cell_m": 4.0, "height_m": 1.5, "max_reflections": 2, "cell_average": "area",
+          "sub_samples": 4}
+
+
+def etoile_job(workers: int = 1) -> None:
+    """One etoile coverage job end to end (whole footprint, 4 m cells, depth 2, area
+    averaging) on a fresh server: the time from submission to ``done`` (scene loaded
+    by the job) and of a second job from another transmitter (scene warm)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        srv = Server(Path(tmp), env={"RAYPATH_WORKERS": str(workers)}).start()
+        try:
+            with httpx.Client(base_url=srv.url, timeout=600) as c:
+                for tx in ([0.0, 0.0, 60.0], [-160.0, 70.0, 20.0]):
+                    t0 = time.perf_counter()
+                    r = c.post("/v1/coverage", json={**ETOILE, "tx": tx})
+                    r.raise_for_status()
+                    job_id = r.json()["id"]
+                    while True:
+                        job = c.get(f"/v1/jobs/{job_id}").json()
+                        if job["state"] in ("done", "failed", "cancelled"):
+                            break
+                        time.sleep(0.2)
+                    elapsed = time.perf_counter() - t0
+                    assert job["state"] == "done", job
+                    result = c.get(f"/v1/jobs/{job_id}/result").json()
+                    print(f"etoile coverage job, tx {tx}: {elapsed:.1f} s from POST to done, "
+                          f"{result.get('cells_with_signal')} cells with signal, "
+                          f"warnings {result.get('warnings')}", flush=True)
+        finally:
+            srv.stop()
 
 
 def main(n_requests: int = 30, n_jobs: int = 10, workers: int = 2) -> None:
@@ -61,5 +97,7 @@ def main(n_requests: int = 30, n_jobs: int = 10, workers: int = 2) -> None:
 
 
 if __name__ == "__main__":
-    args = [int(a) for a in sys.argv[1:]]
-    main(*args)
+    if sys.argv[1:2] == ["--etoile"]:
+        etoile_job()
+    else:
+        main(*[int(a) for a in sys.argv[1:]])
