@@ -35,7 +35,8 @@ import numpy as np
 import numpy.typing as npt
 
 from raypath.simulator.coverage.evaluation import field_at, keyed_geometry
-from raypath.simulator.coverage.lit_regions import LitCells, Pieces, lit_polygons, rasterise
+from raypath.simulator.coverage.lit_regions import (LitCells, lit_polygons, rasterise,
+                                                    scene_pieces)
 from raypath.simulator.paths.candidates import plane_crossing
 from raypath.simulator.tasks import SHARED, chunks, merge_stats, run_tasks
 
@@ -47,20 +48,6 @@ DEGENERATE_TOLERANCE = 1e-9
 degenerate (no field)."""
 POINTS_PER_CHUNK = 1 << 17
 """(candidate, point) path evaluations per physical-stage call (bounds memory)."""
-
-_PIECES: dict[int, tuple[object, Pieces]] = {}
-
-
-def scene_pieces(geometry) -> Pieces:
-    """Convex pieces of a :class:`FaceGeometry` (kept while the geometry lives)."""
-    hit = _PIECES.get(id(geometry))
-    if hit is not None and hit[0] is geometry:
-        return hit[1]
-    pieces = Pieces.from_geometry(geometry)
-    _PIECES.clear()
-    _PIECES[id(geometry)] = (geometry, pieces)
-    return pieces
-
 
 CANDIDATES_PER_TASK = 4096
 """Candidates whose lit regions one task computes (the unit of work of the workers)."""

@@ -132,6 +132,20 @@ class Pieces:
                    face=face, face_start=start)
 
 
+_PIECES: dict[int, tuple[object, Pieces]] = {}
+
+
+def scene_pieces(geometry) -> Pieces:
+    """Convex pieces of a :class:`FaceGeometry` (kept while the geometry lives)."""
+    hit = _PIECES.get(id(geometry))
+    if hit is not None and hit[0] is geometry:
+        return hit[1]
+    pieces = Pieces.from_geometry(geometry)
+    _PIECES.clear()
+    _PIECES[id(geometry)] = (geometry, pieces)
+    return pieces
+
+
 def _distinct(hull: FloatArray) -> FloatArray:
     keep = np.ones(len(hull), dtype=bool)
     keep[1:] = np.any(hull[1:] != hull[:-1], axis=1)

@@ -181,8 +181,7 @@ def root_visibility(vis: VisibilityScene, geometry: FaceGeometry, source: FloatA
     faces whose witness the ray cast rejects or whose booleans failed, and the wedges.
     Returns the node ids and counts (``root_lit_faces``, ``root_unseen_faces``,
     ``root_exact_nodes``, ``root_visibility_s``)."""
-    from raypath.simulator.coverage.area import scene_pieces
-    from raypath.simulator.coverage.lit_regions import faces_seen_from_point
+    from raypath.simulator.coverage.lit_regions import faces_seen_from_point, scene_pieces
 
     t0 = time.perf_counter()
     F = vis.num_faces
