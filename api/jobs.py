@@ -174,11 +174,19 @@ def check_orders(req, settings, ApiError) -> None:
                                 f"(RAYPATH_MAX_ORDER)")
 
 
+MAST_FRACTION = 0.1
+"""How far above the scene's highest point a device may stand, as a fraction of the
+scene's larger horizontal extent (a mast on the highest roof of a city)."""
+
+
 def check_inside(name: str, point, bounds_m: list[list[float]], ApiError) -> None:
-    """422 unless ``point`` lies inside the scene's bounding box (1 % margin)."""
+    """422 unless ``point`` lies inside the scene's bounding box (1 % margin), or above
+    it by at most :data:`MAST_FRACTION` of its larger horizontal extent."""
     lo, hi = bounds_m
     margin = [0.01 * (h - l) + 1e-9 for l, h in zip(lo, hi)]
-    if not all(l - m <= p <= h + m for p, l, h, m in zip(point, lo, hi, margin)):
+    above = max(margin[2], MAST_FRACTION * max(hi[0] - lo[0], hi[1] - lo[1]))
+    top = [hi[0] + margin[0], hi[1] + margin[1], hi[2] + above]
+    if not all(l - m <= p <= t for p, l, t, m in zip(point, lo, top, margin)):
         raise ApiError(422, f"{name}: position {list(point)} is outside the scene bounds "
                             f"{bounds_m} m")
 

@@ -306,3 +306,18 @@ def test_optical_ir_job(client):
     bad = client.post("/v1/optical-ir", json={"scene": "barry1993_a",
                                              "receivers": [{"position": [50, 0, 0]}]})
     assert bad.status_code == 422 and "outside" in bad.json()["detail"]
+
+
+def test_a_transmitter_on_a_mast_above_the_scene_is_accepted():
+    """A rooftop site above the highest building is a normal request; far above is not."""
+    from raypath.api.jobs import check_inside
+
+    class Refused(Exception):
+        def __init__(self, status, message):
+            super().__init__(message)
+
+    bounds = [[-100.0, -50.0, 0.0], [100.0, 50.0, 40.0]]
+    check_inside("tx", [0.0, 0.0, 55.0], bounds, Refused)        # 15 m above the roofs
+    for bad in ([0.0, 0.0, 61.0], [0.0, 0.0, -1.0], [103.0, 0.0, 10.0]):
+        with pytest.raises(Refused):
+            check_inside("tx", bad, bounds, Refused)

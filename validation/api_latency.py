@@ -47,7 +47,8 @@ def etoile_job(workers: int = 1) -> None:
                 for tx in ([0.0, 0.0, 60.0], [-160.0, 70.0, 20.0]):
                     t0 = time.perf_counter()
                     r = c.post("/v1/coverage", json={**ETOILE, "tx": tx})
-                    r.raise_for_status()
+                    if r.status_code >= 400:
+                        raise SystemExit(f"{r.status_code}: {r.text}")
                     job_id = r.json()["id"]
                     while True:
                         job = c.get(f"/v1/jobs/{job_id}").json()
