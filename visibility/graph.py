@@ -500,7 +500,16 @@ def _padded_pieces(vs: VisibilityScene):
 
 def node_samples(vs: VisibilityScene, n: int, seed: int = 0) -> FloatArray:
     """Sample points (N, n, 3) [m] inside every node: faces area-weighted over their
-    triangles (kept off the triangle edges), wedges along the edge (off its ends)."""
+    triangles (kept off the triangle edges), wedges along the edge (off its ends).
+    Kept on ``vs`` (read-only), which every transmitter of a scene shares."""
+    cache = vs.__dict__.setdefault("_node_samples", {})
+    if (n, seed) not in cache:
+        cache[(n, seed)] = _node_samples(vs, n, seed)
+        cache[(n, seed)].flags.writeable = False
+    return cache[(n, seed)]
+
+
+def _node_samples(vs: VisibilityScene, n: int, seed: int) -> FloatArray:
     rng = np.random.default_rng(seed)
     F, W = vs.num_faces, vs.num_wedges
     out = np.zeros((F + W, n, 3))

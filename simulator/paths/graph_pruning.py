@@ -149,14 +149,13 @@ class RootVisibleBeam(BeamPruned):
         self._first: IntArray | None = None
         self.root_stats: dict = {}
 
-    def generate(self, geometry: FaceGeometry, source: FloatArray, *args, **kwargs):
-        wedges = kwargs.get("max_num_diffractions", 0) > 0
-        if len(args) >= 4:
-            wedges = args[3] > 0
-        self._first, self.root_stats = root_visibility(self._vis, geometry,
-                                                       np.asarray(source, dtype=np.float64),
-                                                       wedges)
-        return super().generate(geometry, source, *args, **kwargs)
+    def generate(self, geometry: FaceGeometry, source: FloatArray, max_num_reflections: int,
+                 max_num_transmissions: int, max_depth: int,
+                 max_num_diffractions: int = 0, **limits) -> list[CandidateGroup]:
+        self._first, self.root_stats = root_visibility(
+            self._vis, geometry, np.asarray(source, dtype=np.float64), max_num_diffractions > 0)
+        return super().generate(geometry, source, max_num_reflections, max_num_transmissions,
+                                max_depth, max_num_diffractions, **limits)
 
     def keep(self, geometry: FaceGeometry, last_face: IntArray, images: FloatArray,
              parent: IntArray, child: IntArray) -> npt.NDArray[np.bool_]:
@@ -174,11 +173,13 @@ def root_visibility(vis: VisibilityScene, geometry: FaceGeometry, source: FloatA
 
     Faces are decided first by their lit parts
     (:func:`raypath.simulator.coverage.lit_regions.faces_seen_from_point`): a face with a
-    lit part is seen when the segment from the source to a point of that part is free
-    (ray cast); a face left with no lit part is unseen (every segment to it meets the
-    interior of another piece, up to the rounding of the polygon booleans: a crack
-    narrower than about 1e-12 of the scene size is closed). The exact test decides the
-    faces whose witness the ray cast rejects or whose booleans failed, and the wedges.
+    lit part is seen when the segment from the source to a point deep inside that part
+    is free (ray cast); a face left with no lit part is unseen (every segment to it
+    meets the interior of another piece, up to the growth of the shadows: a gap
+    narrower than twice :data:`~raypath.simulator.coverage.lit_regions.SEEN_GAP` of the
+    scene size is shut). The exact test decides the faces whose lit part is too thin
+    for a witness, whose witness the ray cast rejects or whose booleans failed, and the
+    wedges.
     Returns the node ids and counts (``root_lit_faces``, ``root_unseen_faces``,
     ``root_exact_nodes``, ``root_visibility_s``)."""
     from raypath.simulator.coverage.lit_regions import faces_seen_from_point, scene_pieces
@@ -200,8 +201,10 @@ def root_visibility(vis: VisibilityScene, geometry: FaceGeometry, source: FloatA
     rest = list(undecided)
     if wedges:
         rest += list(range(F, F + vis.num_wedges))
-    exact = visible_from_point(vis, source, wedges=wedges, only=np.asarray(rest, np.int64))
-    nodes = np.union1d(lit, exact.nodes).astype(np.int64)
+    nodes = lit.astype(np.int64)
+    if rest:
+        exact = visible_from_point(vis, source, wedges=wedges, only=np.asarray(rest, np.int64))
+        nodes = np.union1d(lit, exact.nodes).astype(np.int64)
     return nodes, {"root_lit_faces": int(len(lit)),
                    "root_unseen_faces": int(len(faces) - len(lit) - len(undecided)),
                    "root_exact_nodes": int(len(rest)),
