@@ -1383,25 +1383,23 @@ def faces_seen_from_point(pieces: Pieces, normal: FloatArray, offset: FloatArray
     xy = local[..., :2][mask]
     start = np.concatenate([[0], np.cumsum(m)[:-1]]).astype(np.int64)
     geoms = _ragged_polygons(xy, start, m, np.arange(len(m)))
-    window = np.empty(n_c, dtype=object)
     failed = np.zeros(n_c, dtype=bool)
     first = np.searchsorted(owner, np.arange(n_c))
-    for c in range(n_c):
-        if per_face[c] == 1:
-            window[c] = geoms[first[c]]
-        else:
-            window[c] = booleans.union(geoms[first[c]:first[c] + per_face[c]], scale, stats)
-            if window[c] is None:
-                failed[c] = True
-                window[c] = shapely.Polygon()
+    window = geoms[first].copy()                        # faces of one piece (most)
+    for c in np.flatnonzero(per_face > 1):
+        window[c] = booleans.union(geoms[first[c]:first[c] + per_face[c]], scale, stats)
+        if window[c] is None:
+            failed[c] = True
+            window[c] = shapely.Polygon()
     window = booleans.polygonal(shapely.make_valid(window))
     bounds = shapely.bounds(window)
     alive = np.flatnonzero(~failed & ~shapely.is_empty(window) & (shapely.area(window) > tiny))
     if not len(alive):
         return witness, failed
+    q_a, b_a, w_a, apex_a = q[alive], b[alive], w[alive], apex[alive]
     box = bounds[alive] + np.array([-1, -1, 1, 1]) * margin
     planes = np.zeros((len(alive), MAX_PLANES, 4))
-    planes[:, :5] = _cone_planes(apex[alive], box, 0.0, margin)
+    planes[:, :5] = _cone_planes(apex_a, box, 0.0, margin)
     # occluders from the face's plane up, with no margin: a wall standing on the face
     # shadows it from its foot (a margin would leave a lit strip along the foot); the
     # pieces flush with the face are dropped from the jobs instead
@@ -1410,23 +1408,23 @@ def faces_seen_from_point(pieces: Pieces, normal: FloatArray, offset: FloatArray
     own = faces[alive]
     found = []
     flush_tol = PLANE_TOLERANCE * scale
-    for job_set, job_piece in _occluder_jobs(pieces, planes, nplanes, q[alive], b[alive], own,
+    for job_set, job_piece in _occluder_jobs(pieces, planes, nplanes, q_a, b_a, own,
                                              own, scale, CULL, stats):
         # a piece flush with the face (in its plane, e.g. the other side of a wall of zero
         # thickness) is not an occluder of it
         par = np.abs(np.einsum("ij,ij->i", normal[pieces.face[job_piece]],
-                               w[alive][job_set])) > 1.0 - 1e-9
+                               w_a[job_set])) > 1.0 - 1e-9
         if par.any():
             k = np.flatnonzero(par)
-            z = (np.einsum("kvj,kj->kv", pieces.verts[job_piece[k]], w[alive][job_set[k]])
-                 + b[alive][job_set[k], 2][:, None])
+            z = (np.einsum("kvj,kj->kv", pieces.verts[job_piece[k]], w_a[job_set[k]])
+                 + b_a[job_set[k], 2][:, None])
             drop = k[np.abs(z).max(axis=1) <= flush_tol]
             if len(drop):
                 keep = np.ones(len(job_piece), dtype=bool)
                 keep[drop] = False
                 job_set, job_piece = job_set[keep], job_piece[keep]
-        sxy, cnt = _run_jobs(pieces, job_piece, job_set, q[alive], b[alive], planes, nplanes,
-                             apex[alive], 0.0)
+        sxy, cnt = _run_jobs(pieces, job_piece, job_set, q_a, b_a, planes, nplanes, apex_a,
+                             0.0)
         found.append((sxy, cnt[cnt >= 3], job_set[cnt >= 3]))
     lit = window[alive]
     if found:
